@@ -45,7 +45,13 @@ from torch import Tensor, nn
 from models.io import config_from_dict, config_to_dict, dtype_from_name, dtype_to_name
 from models.normalization import Standardizer
 from models.predictive import PredictiveDistribution
-from models.validation import as_tensor_2d, check_num_samples, preserved_modes, seeded
+from models.validation import (
+    as_tensor_2d,
+    check_num_samples,
+    check_policy_arguments,
+    preserved_modes,
+    seeded,
+)
 
 __all__ = [
     "ACTIVATIONS",
@@ -541,19 +547,15 @@ class PyroMLPPolicy(nn.Module):
         dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
-        name = type(self).__name__
-        for arg, value in (("input_dim", input_dim), ("action_dim", action_dim)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name}: {arg} must be a positive int, got {value!r}")
-        config = self.config_class() if config is None else config
-        if not isinstance(config, self.config_class):
-            raise TypeError(
-                f"{name}: config must be a {self.config_class.__name__}, got "
-                f"{type(config).__name__}"
-            )
         dtype = torch.get_default_dtype() if dtype is None else dtype
-        if dtype not in (torch.float32, torch.float64):
-            raise ValueError(f"{name}: dtype must be torch.float32 or torch.float64, got {dtype}")
+        config = check_policy_arguments(
+            type(self).__name__,
+            config=config,
+            config_class=self.config_class,
+            input_dim=input_dim,
+            action_dim=action_dim,
+            dtype=dtype,
+        )
         self.config = config
         self.input_dim = input_dim
         self.action_dim = action_dim

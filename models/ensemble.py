@@ -28,16 +28,10 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from models.io import (
-    config_from_dict,
-    config_to_dict,
-    dtype_from_name,
-    dtype_to_name,
-    register_policy_kind,
-)
-from models.normalization import Standardizer
+from models.io import register_policy_kind
 from models.predictive import PredictiveDistribution
-from models.validation import as_tensor_2d, check_num_samples, check_training_data, seeded
+from models.standardized_policy import StandardizedPolicy
+from models.validation import as_tensor_2d, check_num_samples, seeded
 
 __all__ = [
     "DeepEnsembleConfig",
@@ -213,7 +207,7 @@ def _mixture(
 
 
 @register_policy_kind("deep_ensemble")
-class DeepEnsemblePolicy(nn.Module):
+class DeepEnsemblePolicy(StandardizedPolicy):
     """Deep ensemble of `K` Gaussian-NLL MLPs behind the predictive-policy contract.
 
     Fitted by ``inference.fit`` (see ``inference.ensemble``): all members train at once, each
@@ -226,6 +220,9 @@ class DeepEnsemblePolicy(nn.Module):
         dtype: ``torch.float32`` (default) or ``torch.float64``.
     """
 
+    config_class = DeepEnsembleConfig
+    config: DeepEnsembleConfig
+
     def __init__(
         self,
         *,
@@ -234,24 +231,8 @@ class DeepEnsemblePolicy(nn.Module):
         config: DeepEnsembleConfig | None = None,
         dtype: torch.dtype = torch.float32,
     ) -> None:
-        super().__init__()
-        config = DeepEnsembleConfig() if config is None else config
-        if not isinstance(config, DeepEnsembleConfig):
-            raise TypeError(
-                f"DeepEnsemblePolicy: config must be a DeepEnsembleConfig, got "
-                f"{type(config).__name__}"
-            )
-        for name, value in (("input_dim", input_dim), ("action_dim", action_dim)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"DeepEnsemblePolicy: {name} must be an integer >= 1")
-        if dtype not in (torch.float32, torch.float64):
-            raise ValueError(f"DeepEnsemblePolicy: dtype must be float32 or float64, got {dtype}")
-        self.input_dim = input_dim
-        self.action_dim = action_dim
-        self.config = config
-        self._dtype = dtype
-        self.input_normalizer = Standardizer(input_dim, dtype=dtype)
-        self.output_normalizer = Standardizer(action_dim, dtype=dtype)
+        super().__init__(input_dim=input_dim, action_dim=action_dim, config=config, dtype=dtype)
+        config = self.config
         self.network = StackedGaussianMLP(
             num_members=config.num_members,
             input_dim=input_dim,
@@ -262,40 +243,16 @@ class DeepEnsemblePolicy(nn.Module):
             dtype=dtype,
         )
         self.network.reset_parameters(0)
-        self.fit_record: dict[str, Any] = {}
-
-    @property
-    def dtype(self) -> torch.dtype:
-        return self._dtype
 
     @property
     def num_members(self) -> int:
         return self.config.num_members
 
-    def prepare_training_data(self, inputs: Any, targets: Any) -> tuple[Tensor, Tensor]:
-        """Validate raw data, fit the normalisers, return `N x D` / `N x A` standardised data."""
-        x, y = check_training_data(
-            inputs, targets, input_dim=self.input_dim, action_dim=self.action_dim, dtype=self.dtype
-        )
-        if self.config.standardize_inputs:
-            self.input_normalizer.fit(x)
-        if self.config.standardize_targets:
-            self.output_normalizer.fit(y)
-        return self.input_normalizer.transform(x), self.output_normalizer.transform(y)
-
-    def _check_fitted(self) -> None:
-        if not self.fit_record:
-            raise ValueError(
-                "DeepEnsemblePolicy is not fitted: call inference.fit(policy, inputs, targets) "
-                "first"
-            )
-
     def member_moments(self, inputs: Any) -> tuple[Tensor, Tensor]:
         """Every member's mean and variance in action units, each `K x N x A`."""
         self._check_fitted()
-        x = as_tensor_2d(inputs, width=self.input_dim, name="inputs", dtype=self.dtype)
         with torch.no_grad():
-            z = self.input_normalizer.transform(x)
+            z = self._standardized_inputs(inputs)
             means, variances = self.network(z.expand(self.num_members, -1, -1))
             scale, loc = self.output_normalizer.scale, self.output_normalizer.loc
             return means * scale + loc, variances * scale.square()
@@ -310,11 +267,10 @@ class DeepEnsemblePolicy(nn.Module):
         """
         check_num_samples(num_samples)
         self._check_fitted()
-        x = as_tensor_2d(inputs, width=self.input_dim, name="inputs", dtype=self.dtype)
         # The network has no train/eval-dependent layers, so modes need no switching; grad mode
         # is restored by the context manager.
         with torch.no_grad():
-            z = self.input_normalizer.transform(x)
+            z = self._standardized_inputs(inputs)
             means, variances = self.network(z.expand(self.num_members, -1, -1))
             return _mixture(
                 means,
@@ -334,24 +290,11 @@ class DeepEnsemblePolicy(nn.Module):
     # -- save / load --------------------------------------------------------------------------
 
     def config_dict(self) -> dict[str, Any]:
-        return {
-            "input_dim": self.input_dim,
-            "action_dim": self.action_dim,
-            "dtype": dtype_to_name(self.dtype),
-            "model": config_to_dict(self.config),
-            "fit_record": self.fit_record,
-        }
+        return self._base_config_dict()
 
     @classmethod
     def from_config_dict(cls, config: dict[str, Any]) -> DeepEnsemblePolicy:
-        policy = cls(
-            input_dim=config["input_dim"],
-            action_dim=config["action_dim"],
-            config=config_from_dict(DeepEnsembleConfig, config["model"]),
-            dtype=dtype_from_name(config["dtype"]),
-        )
-        policy.fit_record = dict(config.get("fit_record") or {})
-        return policy
+        return cls._from_base_config_dict(config)
 
 
 class DeepEnsembleController:

@@ -37,18 +37,12 @@ from typing import Any, ClassVar, Literal
 import gpytorch
 import torch
 from linear_operator.utils.cholesky import psd_safe_cholesky
-from torch import Tensor, nn
+from torch import Tensor
 
-from models.io import (
-    config_from_dict,
-    config_to_dict,
-    dtype_from_name,
-    dtype_to_name,
-    register_policy_kind,
-)
-from models.normalization import Standardizer
+from models.io import register_policy_kind
 from models.predictive import PredictiveDistribution
-from models.validation import as_tensor_2d, check_num_samples, check_training_data, seeded
+from models.standardized_policy import StandardizedPolicy
+from models.validation import as_tensor_2d, check_num_samples, preserved_modes, seeded
 
 __all__ = [
     "ExactGPConfig",
@@ -448,13 +442,6 @@ class _BatchSVGPModel(gpytorch.models.ApproximateGP):
 # Shared policy machinery
 
 
-def _check_dims(owner: str, input_dim: int, action_dim: int, dtype: torch.dtype) -> None:
-    _check_int(owner, "input_dim", input_dim, 1)
-    _check_int(owner, "action_dim", action_dim, 1)
-    if dtype not in (torch.float32, torch.float64):
-        raise ValueError(f"{owner}: dtype must be torch.float32 or torch.float64, got {dtype}")
-
-
 def _assemble_predictive(
     f_mean: Tensor,
     f_var: Tensor,
@@ -486,16 +473,16 @@ def _assemble_predictive(
     return PredictiveDistribution(mean=mean, std=std, samples=samples, epistemic_std=f_var.sqrt())
 
 
-class _GPPolicyBase(nn.Module):
-    """Normalisers, input checks, prediction, loading and the assembly of the predictive
-    distribution.
+class _GPPolicyBase(StandardizedPolicy):
+    """Prediction, hyperparameter access and the assembly of the predictive distribution
+    (normalisers, fit record and the saved config's common part: :class:`StandardizedPolicy`).
 
     A subclass sets ``config_class`` and provides ``model`` (a batch of `A` GPyTorch GPs),
     ``likelihood``, :meth:`solver_settings` and :meth:`hyperparameters`.
     """
 
-    kind: ClassVar[str]
     config_class: ClassVar[type[_GPStructureConfig]]
+    config: _GPStructureConfig
 
     def __init__(
         self,
@@ -505,57 +492,13 @@ class _GPPolicyBase(nn.Module):
         config: _GPStructureConfig | None,
         dtype: torch.dtype,
     ) -> None:
-        owner = type(self).__name__
-        config = self.config_class() if config is None else config
-        if not isinstance(config, self.config_class):
-            expected = self.config_class.__name__
-            article = "an" if expected[0] in "AEIOU" else "a"
-            raise TypeError(
-                f"{owner}: config must be {article} {expected}, got {type(config).__name__}"
-            )
-        _check_dims(owner, input_dim, action_dim, dtype)
-        super().__init__()
-        self.input_dim = input_dim
-        self.action_dim = action_dim
-        self.config = config
-        self._dtype = dtype
-        self.input_normalizer = Standardizer(input_dim, dtype=dtype)
-        self.output_normalizer = Standardizer(action_dim, dtype=dtype)
-        self.fit_record: dict[str, Any] = {}
-        ls = config.initial_lengthscale
+        super().__init__(input_dim=input_dim, action_dim=action_dim, config=config, dtype=dtype)
+        ls = self.config.initial_lengthscale
         if isinstance(ls, tuple) and len(ls) != input_dim:
             raise ValueError(
                 f"{type(self).__name__}: initial_lengthscale has {len(ls)} values but "
                 f"input_dim is {input_dim}"
             )
-
-    @property
-    def dtype(self) -> torch.dtype:
-        """The policy's floating-point dtype (fixed at construction)."""
-        return self._dtype
-
-    # -- data ---------------------------------------------------------------------------------
-
-    def prepare_training_data(
-        self, inputs: Tensor | Any, targets: Tensor | Any
-    ) -> tuple[Tensor, Tensor]:
-        """Validate raw training data, fit the normalisers and return standardised data.
-
-        Returns:
-            `N x D` standardised inputs and `N x A` standardised targets.
-        """
-        x, y = check_training_data(
-            inputs, targets, input_dim=self.input_dim, action_dim=self.action_dim, dtype=self.dtype
-        )
-        if self.config.standardize_inputs:
-            self.input_normalizer.fit(x)
-        if self.config.standardize_targets:
-            self.output_normalizer.fit(y)
-        return self.input_normalizer.transform(x), self.output_normalizer.transform(y)
-
-    def _standardized_inputs(self, inputs: Tensor | Any) -> Tensor:
-        x = as_tensor_2d(inputs, width=self.input_dim, name="inputs", dtype=self.dtype)
-        return self.input_normalizer.transform(x)
 
     def _initial_lengthscale(self) -> Tensor:
         """`A x 1 x D` initial lengthscales (GPyTorch's batch ARD shape)."""
@@ -638,15 +581,13 @@ class _GPPolicyBase(nn.Module):
         check_num_samples(num_samples)
         self._check_fitted()
         z = self._standardized_inputs(inputs)
-        flags = [(m, m.training) for m in self.modules()]
-        grad = torch.is_grad_enabled()
-        try:
+        with preserved_modes(self):
             torch.set_grad_enabled(False)
             # Direct flag switch: ``.eval()`` from eval mode keeps GPyTorch's mean cache.
             if self.model.training:
                 self.eval()
             else:
-                for m, _ in flags:
+                for m in self.modules():
                     m.training = False
             with self.solver_settings():
                 f = self.model(z)
@@ -654,10 +595,6 @@ class _GPPolicyBase(nn.Module):
                 f_var = f.lazy_covariance_matrix.diagonal(dim1=-1, dim2=-2).mT
             noise = self.likelihood.noise.reshape(-1)
             return self._predictive(f_mean, f_var, noise, num_samples=num_samples, seed=seed)
-        finally:
-            for m, flag in flags:
-                m.training = flag
-            torch.set_grad_enabled(grad)
 
     def _predictive(
         self,
@@ -677,35 +614,6 @@ class _GPPolicyBase(nn.Module):
             num_samples=num_samples,
             seed=seed,
         )
-
-    def _check_fitted(self) -> None:
-        if not self.fit_record:
-            raise ValueError(
-                f"{type(self).__name__} is not fitted: call inference.fit(policy, inputs, "
-                "targets) first"
-            )
-
-    def _base_config_dict(self) -> dict[str, Any]:
-        return {
-            "input_dim": self.input_dim,
-            "action_dim": self.action_dim,
-            "dtype": dtype_to_name(self.dtype),
-            "model": config_to_dict(self.config),
-            "fit_record": self.fit_record,
-        }
-
-    @classmethod
-    def _from_base_config_dict(cls, config: dict[str, Any]) -> Any:
-        """An unfitted policy with the saved structure and fit record (what
-        :meth:`_base_config_dict` wrote); the subclass restores its tensor shapes."""
-        policy = cls(
-            input_dim=config["input_dim"],
-            action_dim=config["action_dim"],
-            config=config_from_dict(cls.config_class, config["model"]),
-            dtype=dtype_from_name(config["dtype"]),
-        )
-        policy.fit_record = dict(config.get("fit_record") or {})
-        return policy
 
 
 # --------------------------------------------------------------------------------------------

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 import numpy as np
 import torch
@@ -12,6 +13,7 @@ from torch import Tensor, nn
 __all__ = [
     "as_tensor_2d",
     "check_num_samples",
+    "check_policy_arguments",
     "check_training_data",
     "preserved_modes",
     "seeded",
@@ -70,6 +72,36 @@ def check_training_data(
     if x.shape[0] != y.shape[0]:
         raise ValueError(f"inputs have {x.shape[0]} rows but targets have {y.shape[0]}")
     return x, y
+
+
+def check_policy_arguments(
+    owner: str,
+    *,
+    config: Any,
+    config_class: type,
+    input_dim: int,
+    action_dim: int,
+    dtype: torch.dtype,
+) -> Any:
+    """Check a policy constructor's arguments; returns ``config`` (``config_class()`` for ``None``).
+
+    Raises:
+        TypeError: ``config`` is not a ``config_class``.
+        ValueError: a dim is not an int >= 1, or ``dtype`` is not float32 / float64.
+    """
+    config = config_class() if config is None else config
+    if not isinstance(config, config_class):
+        expected = config_class.__name__
+        article = "an" if expected[0] in "AEIOU" else "a"
+        raise TypeError(
+            f"{owner}: config must be {article} {expected}, got {type(config).__name__}"
+        )
+    for name, value in (("input_dim", input_dim), ("action_dim", action_dim)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{owner}: {name} must be an integer >= 1, got {value!r}")
+    if dtype not in (torch.float32, torch.float64):
+        raise ValueError(f"{owner}: dtype must be torch.float32 or torch.float64, got {dtype}")
+    return config
 
 
 def check_num_samples(num_samples: int) -> int:
