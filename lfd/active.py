@@ -17,9 +17,11 @@ to the aggregate data set, retrains the policy and recomputes Omega. The gates:
 
 The first context is always trained (there is no policy before it; with Omega = 0 the detector
 would fire anyway); under the paper protocol the episode then restarts there, as after any
-request. After every position the current policy can be evaluated on all evaluation contexts with
-seeded, batched episodes (the paper's r_d and sigma_d). Random *actions* (the paper's "random"
-baseline, which never requests) are :func:`evaluate_random_actions`.
+request. After every request and after every position the current policy can be evaluated on all
+evaluation contexts with seeded, batched episodes (the paper's r_d and sigma_d): per request for
+"the controller after k requests" (Fig. 4), per position for the course of a run (Fig. 5).
+Random *actions* (the paper's "random" baseline, which never requests) are
+:func:`evaluate_random_actions`.
 """
 
 from __future__ import annotations
@@ -200,7 +202,8 @@ class ActiveLearnerConfig:
     posterior draws, which is what the paper's Monte Carlo estimate measures) or ``"total"``
     (epistemic plus the likelihood noise)."""
     num_eval_episodes: int = 5
-    """Seeded episodes per evaluation context after every position (0 disables evaluation)."""
+    """Seeded episodes per evaluation context after every request and every position (0 disables
+    evaluation)."""
     horizon: int | None = None
     """Episode length (default: the domain's horizon)."""
     env_options: dict[str, Any] = field(default_factory=dict)
@@ -261,9 +264,33 @@ class LearnerResult:
     omegas: list[float]
     """Omega after every retraining."""
     evaluations: list[tuple[int, int, RolloutResult]]
-    """``(position, num_requests_so_far, evaluation)`` after every position."""
+    """``(position, num_requests_so_far, evaluation)`` after every request and after every
+    position, one entry per distinct ``(position, num_requests_so_far)``: a position that ends with
+    a request is not evaluated twice, and a position without a request repeats the previous
+    evaluation (the policy and the seeds are the same, so rolling out again would give the same
+    result). Every evaluation uses the same seeded episodes."""
     policy: PredictivePolicy | None
     trained_contexts: list[str]
+
+    def evaluation_after_requests(self, num_requests: int) -> RolloutResult:
+        """The evaluation of the policy right after its ``num_requests``-th request."""
+        for _, n, evaluation in self.evaluations:
+            if n == num_requests:
+                return evaluation
+        raise ValueError(
+            f"{self.gate}: no evaluation after {num_requests} requests (the run made "
+            f"{self.ledger.num_requests}; evaluations are off when num_eval_episodes is 0)"
+        )
+
+    def evaluation_after_position(self, position: int) -> RolloutResult:
+        """The evaluation of the policy at the end of ``position`` in the sequence."""
+        found = [evaluation for p, _, evaluation in self.evaluations if p == position]
+        if not found:
+            raise ValueError(
+                f"{self.gate}: no evaluation at position {position} (the sequence has "
+                f"{len(self.sequence)}; evaluations are off when num_eval_episodes is 0)"
+            )
+        return found[-1]
 
 
 # --------------------------------------------------------------------------------------------
@@ -374,8 +401,8 @@ def run_learner(
         fit_config: the config passed to :func:`inference.fit.fit` at every retraining.
         config: the shared learner settings.
         seed: the run's seed; every demonstration, fit, probe and evaluation seed derives from it.
-        eval_contexts: contexts evaluated after every position (default: the distinct contexts
-            of ``sequence``).
+        eval_contexts: contexts evaluated after every request and position (default: the
+            distinct contexts of ``sequence``).
 
     Returns:
         A :class:`LearnerResult` with the ledger, Omegas, evaluations and the final policy.
@@ -401,22 +428,17 @@ def run_learner(
             "run_learner: retrain='warm' needs a fit config with a warm_start field (e.g. "
             f"inference.svi.SVIConfig), got {type(fit_config).__name__}"
         )
-    run = _LearnerRun(domain, gate, make_policy, fit_config, config, seed)
     eval_contexts = list(dict.fromkeys(sequence)) if eval_contexts is None else list(eval_contexts)
-    evaluations: list[tuple[int, int, RolloutResult]] = []
+    run = _LearnerRun(domain, gate, make_policy, fit_config, config, seed, eval_contexts)
     for position, context in enumerate(sequence):
         run.visit(position, context)
-        if config.num_eval_episodes > 0:
-            evaluation = run.rollout(
-                run.act(), eval_contexts, config.num_eval_episodes, derive_seed(seed, "evaluation")
-            )
-            evaluations.append((position, run.ledger.num_requests, evaluation))
+        run.evaluate(position)
     return LearnerResult(
         gate=gate.name,
         sequence=[c.id for c in sequence],
         ledger=run.ledger,
         omegas=run.omegas,
-        evaluations=evaluations,
+        evaluations=run.evaluations,
         policy=run.policy,
         trained_contexts=[c.id for c in run.trained],
     )
@@ -425,7 +447,7 @@ def run_learner(
 class _LearnerRun:
     """The mutable state of one learner run and the steps of the loop."""
 
-    def __init__(self, domain, gate, make_policy, fit_config, config, seed) -> None:
+    def __init__(self, domain, gate, make_policy, fit_config, config, seed, eval_contexts) -> None:
         self.domain: Domain = domain
         self.gate: Gate = gate
         self.make_policy = make_policy
@@ -438,8 +460,11 @@ class _LearnerRun:
         self.trained: list[Context] = []
         self.policy: PredictivePolicy | None = None
         self.omega = 0.0
+        self.omega_inputs = np.zeros(0)  # the per-context mean sigma that self.omega combines
         self.omegas: list[float] = []
         self.requests_per_context: dict[str, int] = {}
+        self.eval_contexts: list[Context] = eval_contexts
+        self.evaluations: list[tuple[int, int, RolloutResult]] = []
 
     def rollout(self, policy, contexts, num_episodes: int, seed: int, monitor=None):
         """Seeded batched episodes with the run's window, horizon and env options."""
@@ -454,6 +479,25 @@ class _LearnerRun:
             monitor=monitor,
             env_options=self.config.env_options,
         )
+
+    def evaluate(self, position: int) -> None:
+        """Evaluate the current policy on the evaluation contexts (see LearnerResult)."""
+        if self.config.num_eval_episodes == 0:
+            return
+        num_requests = self.ledger.num_requests
+        if self.evaluations:
+            last_position, last_requests, last = self.evaluations[-1]
+            if last_requests == num_requests:  # same policy since the last evaluation
+                if last_position != position:
+                    self.evaluations.append((position, num_requests, last))
+                return
+        evaluation = self.rollout(
+            self.act(),
+            self.eval_contexts,
+            self.config.num_eval_episodes,
+            derive_seed(self.seed, "evaluation"),
+        )
+        self.evaluations.append((position, num_requests, evaluation))
 
     def act(self) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """The current policy as an env callable (predictive mean, sigma of the chosen kind)."""
@@ -516,6 +560,7 @@ class _LearnerRun:
                 gate=gate,
                 requested=requested,
                 omega=self.omega,
+                omega_inputs=self.omega_inputs.copy(),
                 **fields,
             )
         )
@@ -656,6 +701,7 @@ class _LearnerRun:
                 omega_after=self.omega,
             )
         )
+        self.evaluate(position)
 
     def recompute_omega(self) -> float:
         """Mean sigma_t of the new policy on each trained context, combined by the Omega rule."""
@@ -668,4 +714,5 @@ class _LearnerRun:
         )
         means = evaluation.uncertainty_means
         per_context = [float(means[evaluation.context_ids == c.id].mean()) for c in self.trained]
-        return compute_omega(per_context, rule)
+        self.omega_inputs = np.array(per_context)
+        return compute_omega(self.omega_inputs, rule)

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from lfd.detector import DetectorConfig, replay_detector
+from lfd.detector import DetectorConfig, compute_omega, replay_detector
 
 __all__ = ["Ledger", "RequestRecord", "VisitRecord", "records_to_columns", "replay_visits"]
 
@@ -78,6 +78,9 @@ class VisitRecord:
     """Whether a request followed this visit."""
     omega: float
     """Omega in force during the visit."""
+    omega_inputs: np.ndarray = field(repr=False, compare=False)
+    """The trained contexts' mean sigma_t that ``omega`` combines (empty before the first
+    training), kept so that a replay can recombine them with another Omega rule."""
     fired: bool
     """Whether the detector fired on the probe (False without a probe)."""
     fire_step: int
@@ -132,10 +135,11 @@ class Ledger:
 def replay_visits(visits: Sequence[VisitRecord], config: DetectorConfig) -> list[tuple[bool, int]]:
     """Replay a detector setting on the recorded probes of a run, without simulating again.
 
-    Each probe is replayed with the Omega that was in force during it, so with the run's own
-    settings this reproduces its decisions exactly. With other settings it answers "where would
-    this rule have fired on these traces"; the later course of the run (which depends on the
-    requests) is of course not re-simulated.
+    Each probe is replayed with the Omega in force during it, recombined from the same trained
+    contexts' mean uncertainties with ``config.omega_rule``, so with the run's own settings this
+    reproduces its decisions exactly. With other settings (``c``, ``m``, ``t_start`` or the Omega
+    rule) it answers "where would this rule have fired on these traces"; the later course of the
+    run (which depends on the requests) is of course not re-simulated.
 
     Returns:
         One ``(fired, fire_step)`` per visit; ``(False, -1)`` for visits without a probe (the
@@ -149,7 +153,7 @@ def replay_visits(visits: Sequence[VisitRecord], config: DetectorConfig) -> list
     traces = np.zeros((len(probed), int(lengths.max())))
     for row, i in enumerate(probed):
         traces[row, : lengths[row]] = visits[i].trace
-    omega = np.array([visits[i].omega for i in probed])
+    omega = np.array([compute_omega(visits[i].omega_inputs, config.omega_rule) for i in probed])
     result = replay_detector(traces, config, omega=omega, lengths=lengths)
     for row, i in enumerate(probed):
         step = int(result.fire_step[row])

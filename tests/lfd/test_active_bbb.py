@@ -24,10 +24,7 @@ from models import BBBConfig, BBBPolicy
 
 
 def reward_after_two_requests(result) -> float:
-    for _, num_requests, evaluation in result.evaluations:
-        if num_requests == 2:
-            return summed_mean_reward(evaluation)
-    raise AssertionError(f"{result.gate} never had exactly two requests")
+    return summed_mean_reward(result.evaluation_after_requests(2))
 
 
 @pytest.mark.slow

@@ -1,18 +1,25 @@
 """Findings of the review of lfd/ (detector, ledger, active learner), one test per finding.
 
-Each test says what it shows. Tests of findings that were fixed pass; a finding left open is a
-strict xfail, so it turns into a failure (and should become a plain test) once it is fixed.
+Each test says what it shows; every finding listed here is fixed and its test is a plain test.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from envs.domains import get_domain
 from envs.windows import WindowConfig
-from lfd.active import ActiveLearnerConfig, DetectorGate, derive_seed, run_learner
-from lfd.detector import DetectorConfig
+from lfd.active import (
+    ActiveLearnerConfig,
+    DetectorGate,
+    derive_seed,
+    run_learner,
+    summed_mean_reward,
+)
+from lfd.detector import DetectorConfig, replay_detector
 from lfd.ledger import replay_visits
 from tests.lfd.distance_policy import DistancePolicy
 
@@ -84,19 +91,62 @@ def test_derive_seed_refuses_parts_it_would_truncate():
     assert derive_seed(np.int64(3), "fit") == derive_seed(3, "fit")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open finding: evaluations are made per position only, not after every request",
-)
 def test_every_requested_policy_is_evaluated():
-    """Finding (open): the issue asks for an evaluation "after every context step (or request)",
-    but ``run_learner`` evaluates once per position. Under the paper protocol a position can make
+    """Finding (fixed): the issue asks for an evaluation "after every context step (or request)",
+    but ``run_learner`` evaluated once per position. Under the paper protocol a position can make
     several requests, and the policies in between are never evaluated: here positions make two
     requests each, so no evaluation has exactly 1, 3 or 5 requests, and the paper's Fig. 4
     metric ("the controller right after the 2nd request") is undefined whenever the 2nd request
     is not the last one at its position (the issue checks then fail with "never had exactly two
-    requests" instead of comparing anything)."""
+    requests" instead of comparing anything). Now every request and every position is evaluated,
+    once per distinct (position, requests so far)."""
     gate = DetectorGate(detector=ALWAYS_FIRES, protocol="paper", max_requests_per_context=2)
     result = run(gate)
-    evaluated = {num_requests for _, num_requests, _ in result.evaluations}
-    assert evaluated >= set(range(1, result.ledger.num_requests + 1))
+    keys = [(position, n) for position, n, _ in result.evaluations]
+    assert keys == [(0, 1), (0, 2), (1, 3), (1, 4), (2, 5), (2, 6)]
+    assert len(set(keys)) == len(keys)
+    # The evaluation after request k is a fresh rollout of the policy retrained k times.
+    rewards = [summed_mean_reward(result.evaluation_after_requests(k)) for k in range(1, 7)]
+    assert len(set(rewards)) > 1
+    assert result.evaluation_after_position(1) is result.evaluation_after_requests(4)
+    with pytest.raises(ValueError, match="no evaluation after 7 requests"):
+        result.evaluation_after_requests(7)
+
+
+def test_a_position_without_a_request_reuses_the_last_evaluation():
+    """The policy does not change at a position without a request, and every evaluation uses the
+    same seeds, so its entry is the previous evaluation (not a second identical rollout)."""
+    result = run(DetectorGate(detector=DetectorConfig(c=1e9, m=1, t_start=1)))
+    assert result.ledger.requested_positions() == [0]
+    assert [(p, n) for p, n, _ in result.evaluations] == [(0, 1), (1, 1), (2, 1)]
+    first = result.evaluations[0][2]
+    assert all(evaluation is first for _, _, evaluation in result.evaluations)
+    # Rolling out again gives exactly that result.
+    again = run(DetectorGate(detector=DetectorConfig(c=1e9, m=1, t_start=1)))
+    np.testing.assert_array_equal(again.evaluations[0][2].rewards, first.rewards)
+
+
+def test_replay_honours_the_omega_rule_it_is_given():
+    """Finding: the issue asks to replay any (c, m, t_start, Omega rule) on a run's traces, but
+    ``replay_visits`` took Omega as recorded and ignored ``config.omega_rule``, so replaying a
+    "mean" run with the "max" rule silently gave the "mean" answer. The run now keeps, per visit,
+    the trained contexts' mean uncertainties behind its Omega, and the replay recombines them with
+    the rule it is given."""
+    detector = DetectorConfig(c=1.0, m=3, t_start=1, omega_rule="mean")
+    sequence = [FAMILY.make_context(mass=m) for m in (60.0, 5.0, 30.0, 100.0)]
+    result = run(DetectorGate(detector=detector, protocol="thakur2019-code"), sequence=sequence)
+    visits = result.ledger.visits
+    # Own settings: exactly the run's decisions, and the recorded Omegas are recomputed exactly.
+    assert replay_visits(visits, detector) == [(v.fired, v.fire_step) for v in visits]
+    several = [v for v in visits if v.omega_inputs.size > 1]
+    assert several, "the check needs a visit with two or more trained contexts behind its Omega"
+    for v in visits:
+        assert v.omega == (float(v.omega_inputs.mean()) if v.omega_inputs.size else 0.0)
+    # The max rule raises Omega wherever the trained contexts differ, so it fires later or never.
+    strict = replay_visits(visits, replace(detector, omega_rule="max"))
+    by_max = [
+        replay_detector(v.trace, detector, omega=float(v.omega_inputs.max())).fire_step[0]
+        for v in several
+    ]
+    assert [strict[v.visit_index][1] for v in several] == by_max
+    assert by_max != [v.fire_step for v in several]
