@@ -15,12 +15,18 @@ Outputs (overwritten atomically):
   the mean and std of the 10 returns;
 * ``reports/experts/experts.json``: all of the above plus every episode return;
 * ``reports/experts/README.md``: the markdown summary with both matrices.
+
+Each expert's returns are cached in ``runs/expert-evaluation/`` (``--cache-dir``) under a key
+made of the expert's file hashes, the contexts, seeds, episode length and the MuJoCo version, so
+an interrupted or repeated run evaluates only the experts that changed (``--no-cache`` ignores
+the cache).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import io
 import json
 import os
@@ -31,6 +37,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from envs.domains import get_domain
@@ -72,6 +79,40 @@ def evaluate_expert_on_contexts(
         total += rewards
     per_context = total.reshape(len(rows), len(EVAL_SEEDS))
     return {label: per_context[i].tolist() for i, (label, _) in enumerate(rows)}
+
+
+def _cache_key(expert_path: Path, labels: Sequence[str]) -> str:
+    digest = hashlib.sha256()
+    for path in (expert_path, expert_path.with_suffix(".safetensors")):
+        digest.update(path.read_bytes())
+    setting = {
+        "labels": list(labels),
+        "seeds": list(EVAL_SEEDS),
+        "num_steps": NUM_STEPS,
+        "mujoco": mujoco.__version__,
+    }
+    digest.update(json.dumps(setting, sort_keys=True).encode())
+    return digest.hexdigest()
+
+
+def cached_evaluation(
+    domain_name: str, expert_path: Path, labels: Sequence[str], cache_dir: Path | None
+) -> dict[str, list[float]]:
+    """:func:`evaluate_expert_on_contexts`, reusing a cached result with the same key."""
+    if cache_dir is None:
+        return evaluate_expert_on_contexts(domain_name, expert_path, labels)
+    key = _cache_key(expert_path, labels)
+    cache_path = cache_dir / domain_name / f"{expert_path.stem}.json"
+    if cache_path.is_file():
+        try:
+            cached = json.loads(cache_path.read_text())
+        except (OSError, json.JSONDecodeError):
+            cached = {}
+        if cached.get("key") == key:
+            return cached["returns"]
+    returns = evaluate_expert_on_contexts(domain_name, expert_path, labels)
+    _atomic_write_text(json.dumps({"key": key, "returns": returns}) + "\n", cache_path)
+    return returns
 
 
 def _matrix_markdown(table: dict[str, dict[str, list[float]]], labels: list[str]) -> str:
@@ -120,7 +161,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--contexts", default="0-9", help="labels, e.g. 0-9")
     parser.add_argument("--out-dir", default=str(REPO_ROOT / "reports" / "experts"))
     parser.add_argument("--experts-dir", default=None, help="default: the committed experts")
+    parser.add_argument("--cache-dir", default=str(REPO_ROOT / "runs" / "expert-evaluation"))
+    parser.add_argument("--no-cache", action="store_true", help="evaluate every expert again")
     args = parser.parse_args(argv)
+    cache_dir = None if args.no_cache else Path(args.cache_dir)
     lo, _, hi = args.contexts.partition("-")
     labels = [str(i) for i in range(int(lo), int(hi or lo) + 1)]
     out_dir = Path(args.out_dir)
@@ -134,7 +178,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for path in paths:
             config = load_expert(path).config
             start = time.perf_counter()
-            transfer[config.context_label] = evaluate_expert_on_contexts(domain_name, path, labels)
+            transfer[config.context_label] = cached_evaluation(domain_name, path, labels, cache_dir)
             print(
                 f"{domain_name} expert {config.context_label}: "
                 f"{len(labels)} contexts in {time.perf_counter() - start:.0f}s",
