@@ -145,12 +145,13 @@ def training_summary(report: dict[str, Any], experts_dir: str | None) -> list[st
             f"- {domain_name}: {config['algorithm']} ({hyper}); {config['num_envs']} env(s)"
             f"{', VecNormalize observations' if config['normalize_observations'] else ''}; "
             f"physics `{config['physics']}`; at most {config['total_timesteps']} steps and "
-            f"{config['max_cpu_seconds']:.0f} CPU-s per attempt; early stop once the progress "
-            f"evaluation (3 deterministic episodes, seeds 20000-20002, after every "
+            f"{config['max_cpu_seconds']:.0f} CPU-s per expert (all its attempts together); "
+            "early stop once the progress evaluation (3 deterministic episodes, seeds "
+            f"20000-20002, after every "
             f"{config['checkpoint_every']} steps, not before {config['min_timesteps']}) reaches "
             f"{config['target_return']}; the best progress snapshot is exported and scored; "
-            f"below the bar ({config['quality_bar']}) a second seed is tried and the better "
-            "attempt kept."
+            f"below the bar ({config['quality_bar']}) a second seed is tried on what is left of "
+            "the budget and the better attempt kept."
         )
     return lines
 

@@ -17,12 +17,14 @@ What a job does (domain, context label):
    ``torch.load(weights_only=True)``, so an interrupted run continues where it stopped. A resumed
    run is not bit-identical to an uninterrupted one (the envs restart their episodes), which is
    recorded in the expert's JSON (``training.num_resumes``).
-3. Stop at ``total_timesteps`` or at ``max_cpu_seconds`` of process CPU time, whichever is first.
+3. Stop at ``total_timesteps`` or when the expert's ``max_cpu_seconds`` of process CPU time (for
+   all its attempts together) are spent, whichever is first.
 4. Export the policy to the runtime format (:func:`envs.experts.save_expert`) and check that the
    exported MLP reproduces SB3's deterministic ``predict`` on observations from a rollout
    (max abs difference ``<= 1e-5``; float32 networks agree to ~1e-7 in practice).
 5. Score it: mean return of 10 seeded deterministic 1000-step episodes on its own context. Below
-   the domain's quality bar, train again with the next seed (up to ``--max-attempts``); the
+   the domain's quality bar, train again with the next seed (up to ``--max-attempts``) on what
+   is left of the CPU budget (no new attempt with less than ``MIN_ATTEMPT_CPU_SECONDS``); the
    best-scoring attempt is exported either way and its JSON says whether it passed.
 """
 
@@ -72,6 +74,7 @@ CHECK_SEED = 12_345  # the short recorded episode the tests replay
 CHECK_STEPS = 100
 EXPORT_TOLERANCE = 1e-5
 PROGRESS_SEEDS = (20_000, 20_001, 20_002)  # progress evaluation (never the scoring seeds)
+MIN_ATTEMPT_CPU_SECONDS = 120.0  # no further attempt on less of the budget than this
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -91,7 +94,8 @@ class ExpertTrainingConfig:
     checkpoint_every: int = 50_000
     """Env steps between checkpoints (and progress lines)."""
     max_cpu_seconds: float = 1800.0
-    """CPU budget of one attempt (process time, including evaluation)."""
+    """CPU budget of one expert (process time, including evaluation), shared by its attempts: a
+    second seed gets what the first left."""
     quality_bar: float = 0.0
     """Minimum own-context mean return of 10 deterministic episodes."""
     target_return: float | None = None
@@ -456,8 +460,12 @@ def train_attempt(
     config: ExpertTrainingConfig,
     seed: int,
     work_dir: Path,
+    cpu_budget: float | None = None,
 ) -> tuple[MlpExpertConfig, dict[str, np.ndarray], float]:
     """Train (or resume) one attempt; returns the exported config, tensors and own score.
+
+    ``cpu_budget``: CPU seconds this attempt may use (default ``config.max_cpu_seconds``; later
+    attempts of a job get what the earlier ones left).
 
     After every chunk the policy is exported, checked against SB3's ``predict`` and evaluated on
     the progress seeds; the best snapshot so far is kept (``best.json``) and is the one exported
@@ -465,6 +473,7 @@ def train_attempt(
     between updates).
     """
     torch.set_num_threads(1)  # one process per core
+    cpu_budget = config.max_cpu_seconds if cpu_budget is None else cpu_budget
     checkpoint = work_dir / "checkpoint.pt"
     best_path = work_dir / "best.json"
     venv = make_vec_env(domain_name, context, config)
@@ -498,7 +507,7 @@ def train_attempt(
             stop_reason = "total_timesteps"
             break
         # Stop before a chunk that would overrun the budget (its cost: the previous chunk's).
-        if cpu_used() + last_chunk_cpu >= config.max_cpu_seconds:
+        if cpu_used() + last_chunk_cpu >= cpu_budget:
             stop_reason = "max_cpu_seconds"
             break
         chunk_start = cpu_used()
@@ -562,6 +571,7 @@ def train_attempt(
         "stop_reason": stop_reason,
         "num_resumes": num_resumes,
         "cpu_seconds": round(cpu_used(), 1),
+        "cpu_budget_seconds": round(cpu_budget, 1),
     }
     evaluation = {
         "own_context": {
@@ -599,16 +609,24 @@ def run_job(
         context = get_domain(domain_name).family.get_context(label)
         best: tuple[float, MlpExpertConfig, dict[str, np.ndarray]] | None = None
         attempts = []
+        spent = 0.0
         for attempt, seed in enumerate(config.seeds[: args.max_attempts]):
+            budget_left = config.max_cpu_seconds - spent
             attempt_dir = job_dir / f"seed-{seed}"
             result_path = attempt_dir / "result.json"
             if result_path.is_file():  # finished attempt of an interrupted job: reload it
                 expert_config = load_expert(attempt_dir / "expert.json").config
                 tensors = load_file(attempt_dir / "expert.safetensors")
                 score = json.loads(result_path.read_text())["mean_return"]
+            elif attempt > 0 and budget_left < MIN_ATTEMPT_CPU_SECONDS:
+                log(
+                    f"{domain_name} {label}: {budget_left:.0f} CPU-s of the budget left, no "
+                    f"attempt with seed {seed}"
+                )
+                break
             else:
                 expert_config, tensors, score = train_attempt(
-                    domain_name, context, config, seed, attempt_dir
+                    domain_name, context, config, seed, attempt_dir, cpu_budget=budget_left
                 )
                 save_expert(expert_config, tensors, attempt_dir / "expert.json")
                 _atomic_write_text(json.dumps({"mean_return": score}) + "\n", result_path)
@@ -617,6 +635,7 @@ def run_job(
                 f"return {score:.1f} (bar {config.quality_bar:g}), "
                 f"cpu {expert_config.training['cpu_seconds']:.0f}s"
             )
+            spent += expert_config.training["cpu_seconds"]
             attempts.append(
                 {
                     "seed": seed,
