@@ -6,7 +6,9 @@ start grid, 720 windows of size 2) at block mass 65. Every policy family is fitt
 quick budget, then rolled out (its predictive mean acting, seeded episodes) at mass 65 (the
 training context) and at masses the data never saw. For each policy and context it prints the mean
 epistemic uncertainty sigma_t relative to the training context's, and the episode cost relative
-to the expert's; ``--out`` writes the tidy table (absolute values, fit times) as CSV.
+to the optimal cost (the finite-horizon LQR of each mass, exactly optimal for the 20-step episode,
+so every ratio is >= 1; the demonstrator is the original's infinite-horizon LQR); ``--out`` writes
+the tidy table (absolute values, fit times) as CSV.
 
 Run: ``python -m studies.quickstart [--seed N] [--num-episodes N] [--out results.csv]``.
 """
@@ -102,7 +104,7 @@ def run_quickstart(
 
     Returns:
         One row per (policy, mass): mean sigma_t, its ratio to the training mass, mean reward,
-        the expert's mean reward, fit time.
+        the optimal (finite-horizon LQR) mean reward, fit time.
     """
     seed_everything(seed)
     domain = get_domain("SlidingBlock")
@@ -112,9 +114,11 @@ def run_quickstart(
         domain, train, None, None, seed, initial_states="thakur2019-grid"
     )
     data = build_window_dataset(demos, WINDOW)
-    experts = ExpertPolicy({c: domain.make_expert(c) for c in contexts})
-    expert_rewards = mean_reward_by_context(
-        rollout(domain, contexts, experts, num_episodes=num_episodes, seed=seed + 1, window=WINDOW)
+    # The reference is the exact optimum of the 20-step episode (time-varying finite-horizon
+    # gains): the infinite-horizon demonstrator is beaten by a learned policy at some masses.
+    optimal = ExpertPolicy({c: domain.make_expert(c, gains="finite_horizon") for c in contexts})
+    optimal_rewards = mean_reward_by_context(
+        rollout(domain, contexts, optimal, num_episodes=num_episodes, seed=seed + 1, window=WINDOW)
     )
     policies = quick_policies()
     unknown = sorted(set(families or ()) - set(policies))
@@ -144,7 +148,7 @@ def run_quickstart(
                     "mean_sigma": mean_sigma,
                     "sigma_ratio_to_training": mean_sigma / in_data,
                     "mean_reward": rewards[context.id],
-                    "expert_mean_reward": expert_rewards[context.id],
+                    "optimal_mean_reward": optimal_rewards[context.id],
                     "fit_time_s": fit_time,
                 }
             )
@@ -154,13 +158,13 @@ def run_quickstart(
 
 def format_summary(table: pd.DataFrame) -> str:
     """Two policy x mass tables: sigma_t relative to the training mass, and cost relative to the
-    expert's (the sliding block's rewards are negative costs, so 1.00 is the expert's cost)."""
-    table = table.assign(cost_ratio=table["mean_reward"] / table["expert_mean_reward"])
+    optimal cost (the sliding block's rewards are negative costs, so 1.00 is optimal)."""
+    table = table.assign(cost_ratio=table["mean_reward"] / table["optimal_mean_reward"])
     order = list(dict.fromkeys(table["policy"]))
     parts = []
     for column, title in (
         ("sigma_ratio_to_training", "mean sigma_t / mean sigma_t at the training mass"),
-        ("cost_ratio", "episode cost / the expert's cost"),
+        ("cost_ratio", "episode cost / the optimal cost (finite-horizon LQR)"),
     ):
         pivot = table.pivot(index="policy", columns="mass", values=column).loc[order]
         pivot.columns = [f"m={m:g}" for m in pivot.columns]
