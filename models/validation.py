@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -30,32 +31,47 @@ def as_tensor_2d(
 ) -> Tensor:
     """Convert `N x width` array-like to a tensor of ``dtype``, checking shape and finiteness.
 
-    A 1-D input of length ``width`` is read as one row.
+    A 1-D input of length ``width`` is read as one row. Finiteness is checked on the values as
+    given, before the cast, so a finite float64 value beyond float32's range is reported as
+    such and not as NaN or inf.
 
     Raises:
-        ValueError: wrong number of dimensions or columns, no rows, or NaN/inf entries.
+        ValueError: wrong number of dimensions or columns, no rows, NaN/inf entries, or values
+            that do not fit in ``dtype``.
     """
     if isinstance(values, Tensor):
-        tensor = values.detach().to(dtype)
+        source = values.detach()
     else:
         try:
-            tensor = torch.as_tensor(np.asarray(values, dtype=np.float64), dtype=dtype)
+            source = torch.as_tensor(np.asarray(values, dtype=np.float64))
         except (TypeError, ValueError) as err:
             raise ValueError(f"{name} must be numeric, got {type(values).__name__}") from err
-    if tensor.dim() == 1 and tensor.shape[0] == width:
-        tensor = tensor.unsqueeze(0)
-    if tensor.dim() != 2:
-        raise ValueError(f"{name} must be N x {width}, got shape {tuple(tensor.shape)}")
-    if tensor.shape[1] != width:
+    if source.dim() == 1 and source.shape[0] == width:
+        source = source.unsqueeze(0)
+    if source.dim() != 2:
+        raise ValueError(f"{name} must be N x {width}, got shape {tuple(source.shape)}")
+    if source.shape[1] != width:
         raise ValueError(
-            f"{name} must have {width} columns, got {tensor.shape[1]} (shape {tuple(tensor.shape)})"
+            f"{name} must have {width} columns, got {source.shape[1]} (shape {tuple(source.shape)})"
         )
-    if tensor.shape[0] == 0 and not allow_empty:
+    if source.shape[0] == 0 and not allow_empty:
         raise ValueError(f"{name} is empty (0 rows)")
-    if not torch.isfinite(tensor).all():
-        bad = (~torch.isfinite(tensor)).any(1).nonzero().flatten()[:5].tolist()
-        raise ValueError(f"{name} contain NaN or inf (first bad rows: {bad})")
+    if not torch.isfinite(source).all():
+        raise ValueError(f"{name} contain NaN or inf (first bad rows: {_bad_rows(source)})")
+    tensor = source.to(dtype)
+    narrowed = source.is_floating_point() and torch.finfo(source.dtype).max > torch.finfo(dtype).max
+    if narrowed and not torch.isfinite(tensor).all():
+        limit = torch.finfo(dtype).max
+        raise ValueError(
+            f"{name}: values exceed the range of {str(dtype).removeprefix('torch.')} "
+            f"(|value| > {limit:.4g}; first bad rows: {_bad_rows(tensor)})"
+        )
     return tensor
+
+
+def _bad_rows(tensor: Tensor) -> list[int]:
+    """The first five rows of an `N x W` tensor with a non-finite entry."""
+    return (~torch.isfinite(tensor)).any(1).nonzero().flatten()[:5].tolist()
 
 
 def check_training_data(
@@ -105,10 +121,17 @@ def check_policy_arguments(
 
 
 def check_num_samples(num_samples: int) -> int:
-    """``num_samples`` must be an int >= 1."""
-    if isinstance(num_samples, bool) or not isinstance(num_samples, int) or num_samples < 1:
+    """``num_samples`` must be an integer >= 1 (a Python or NumPy integer, not a bool).
+
+    Returns it as a Python ``int``.
+    """
+    if (
+        isinstance(num_samples, bool)
+        or not isinstance(num_samples, numbers.Integral)
+        or num_samples < 1
+    ):
         raise ValueError(f"num_samples must be an integer >= 1, got {num_samples!r}")
-    return num_samples
+    return int(num_samples)
 
 
 @contextmanager

@@ -56,9 +56,33 @@ def test_as_tensor_2d_messages():
         as_tensor_2d([[0.0], [float("nan")]], width=1, name="x", dtype=torch.float32)
     with pytest.raises(ValueError, match="numeric"):
         as_tensor_2d([["a"]], width=1, name="x", dtype=torch.float32)
-    for bad in (0, -3, 1.0, True):
+    for bad in (0, -3, 1.0, True, np.int64(0), "2"):
         with pytest.raises(ValueError, match="num_samples"):
             check_num_samples(bad)
+
+
+def test_check_num_samples_accepts_numpy_integers():
+    """Finding: ``check_num_samples(np.int64(2))`` was refused; any integer (not a bool) is
+    accepted and returned as a Python int."""
+    for value in (np.int64(2), np.int32(2), np.uint8(2)):
+        assert check_num_samples(value) == 2 and type(check_num_samples(value)) is int
+
+
+def test_as_tensor_2d_reports_float32_overflow_apart_from_nan_and_inf():
+    """Finding: finite float64 values beyond float32's range became inf in the cast and were
+    reported as "NaN or inf". Finiteness is checked on the values as given."""
+    big = [[0.0, 0.0], [1e39, 1.0]]
+    for values in (big, np.array(big), torch.tensor(big, dtype=torch.float64)):
+        with pytest.raises(
+            ValueError, match=r"x: values exceed the range of float32 .*first bad rows: \[1\]"
+        ):
+            as_tensor_2d(values, width=2, name="x", dtype=torch.float32)
+        assert as_tensor_2d(values, width=2, name="x", dtype=torch.float64)[1, 0] == 1e39
+    with pytest.raises(ValueError, match=r"x contain NaN or inf \(first bad rows: \[0\]\)"):
+        as_tensor_2d(torch.tensor([[float("inf"), 0.0]]), width=2, name="x", dtype=torch.float32)
+    largest = torch.finfo(torch.float32).max
+    ok = as_tensor_2d(np.array([[largest, -largest]]), width=2, name="x", dtype=torch.float32)
+    assert torch.isfinite(ok).all()
 
 
 def test_preserved_modes_restores_flags_and_grad():
