@@ -19,6 +19,7 @@ from torch import Tensor
 
 from inference.fit import FitResult, LossMonitor, fit
 from models.ensemble import DeepEnsemblePolicy, member_generator
+from models.validation import check_seed
 
 __all__ = ["DeepEnsembleFitConfig", "fit_deep_ensemble"]
 
@@ -98,6 +99,7 @@ def fit_deep_ensemble(
         A :class:`FitResult`; ``losses`` are the mean over members of the per-member minibatch
         NLL per row (standardised units); ``details`` hold each member's final loss.
     """
+    seed = check_seed(seed, "fit(DeepEnsemblePolicy)")
     if config is None:
         config = DeepEnsembleFitConfig()
     elif not isinstance(config, DeepEnsembleFitConfig):

@@ -25,7 +25,7 @@ from torch import Tensor
 
 from inference.fit import FitResult, LossMonitor, NonFiniteLossError, fit
 from models.gp import ExactGPPolicy, SparseGPPolicy, record_linear_algebra
-from models.validation import seeded
+from models.validation import check_seed, seeded
 
 __all__ = [
     "ExactGPFitConfig",
@@ -258,6 +258,7 @@ def fit_exact_gp(
         (with the largest matrix each routine saw), the Cholesky jitter in force and any jitter
         that had to be added, the restarts' final losses and the fitted hyperparameters.
     """
+    seed = check_seed(seed, "fit(ExactGPPolicy)")
     config = _config_or_default(config, ExactGPFitConfig, policy)
     x_z, y_z = policy.prepare_training_data(inputs, targets)
     policy.set_train_data(x_z, y_z)
@@ -424,7 +425,7 @@ def _initial_inducing_points(
         n_clusters=num_inducing,
         n_init=1,
         max_iter=config.kmeans_max_iterations,
-        random_state=seed,
+        random_state=seed % 2**32,  # scikit-learn takes 32-bit seeds; the same below 2**32
     )
     with warnings.catch_warnings():
         # Stopping before convergence is intended: this is an initialisation.
@@ -457,6 +458,7 @@ def fit_sparse_gp(
         A :class:`FitResult` (loss: ``-ELBO / N`` summed over outputs, per step) whose
         ``details`` record the inducing points used, the jitter and the routines that ran.
     """
+    seed = check_seed(seed, "fit(SparseGPPolicy)")
     config = _config_or_default(config, SparseGPFitConfig, policy)
     x_z, y_z = policy.prepare_training_data(inputs, targets)
     n = x_z.shape[0]

@@ -50,7 +50,7 @@ from torch import Tensor
 from inference.fit import FitResult, LossMonitor, fit
 from models.bnn import ACTIVATIONS, MeanFieldNormalGuide, PointGuide, PyroMLPPolicy, literal_values
 from models.thakur2019 import Thakur2019Policy
-from models.validation import check_training_data, preserved_modes, seeded
+from models.validation import check_seed, check_training_data, preserved_modes, seeded
 
 __all__ = [
     "FusedELBOLoss",
@@ -554,14 +554,15 @@ def fit_svi(
         steps per second).
 
     Raises:
-        ValueError: bad data or settings, or ``warm_start`` on an unfitted policy.
+        TypeError: ``config`` is not an :class:`SVIConfig`, or ``seed`` is not an integer.
+        ValueError: bad data or settings, a negative seed, or ``warm_start`` on an unfitted
+            policy.
         NonFiniteLossError: the loss became NaN or inf (the policy is then left unfitted).
     """
     config = default_svi_config(policy) if config is None else config
     if not isinstance(config, SVIConfig):
         raise TypeError(f"fit_svi: config must be an SVIConfig, got {type(config).__name__}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"fit_svi: seed must be a non-negative int, got {seed!r}")
+    seed = check_seed(seed, f"fit({type(policy).__name__})")
     if config.warm_start and not bool(policy.is_fitted):
         raise ValueError(
             f"fit_svi: warm_start=True continues from a fitted policy, but this "

@@ -49,6 +49,7 @@ from models.validation import (
     as_tensor_2d,
     check_num_samples,
     check_policy_arguments,
+    check_seed,
     preserved_modes,
     seeded,
 )
@@ -598,7 +599,8 @@ class PyroMLPPolicy(nn.Module):
 
     def controller(self, *, num_samples: int, seed: int) -> StackedMLPController:
         """Freeze ``num_samples`` weight draws (seeded) into a :class:`StackedMLPController`."""
-        check_num_samples(num_samples)
+        num_samples = check_num_samples(num_samples)
+        seed = check_seed(seed, f"{type(self).__name__}.controller")
         self._check_fitted()
         with preserved_modes(self), torch.no_grad(), seeded(seed):
             weights = self.draw_weights(num_samples)
@@ -620,7 +622,9 @@ class PyroMLPPolicy(nn.Module):
         any) in quadrature, and ``samples`` (`S x N x A`) are the outputs plus noise draws. All in
         action units.
         """
-        check_num_samples(num_samples)
+        num_samples = check_num_samples(num_samples)
+        if seed is not None:
+            seed = check_seed(seed, f"{type(self).__name__}.predict")
         x = as_tensor_2d(inputs, width=self.input_dim, name="inputs", dtype=self.dtype)
         self._check_fitted()
         with preserved_modes(self), torch.no_grad(), seeded(seed):

@@ -31,7 +31,7 @@ from torch import Tensor, nn
 from models.io import register_policy_kind
 from models.predictive import PredictiveDistribution
 from models.standardized_policy import StandardizedPolicy
-from models.validation import as_tensor_2d, check_num_samples, seeded
+from models.validation import as_tensor_2d, check_num_samples, check_seed, seeded
 
 __all__ = [
     "DeepEnsembleConfig",
@@ -265,7 +265,9 @@ class DeepEnsemblePolicy(StandardizedPolicy):
         Returns:
             `N x A` distribution in action units with `S x N x A` mixture draws.
         """
-        check_num_samples(num_samples)
+        num_samples = check_num_samples(num_samples)
+        if seed is not None:
+            seed = check_seed(seed, "DeepEnsemblePolicy.predict")
         self._check_fitted()
         # The network has no train/eval-dependent layers, so modes need no switching; grad mode
         # is restored by the context manager.
@@ -283,7 +285,8 @@ class DeepEnsemblePolicy(StandardizedPolicy):
 
     def controller(self, *, num_samples: int, seed: int) -> DeepEnsembleController:
         """Freeze ``min(num_samples, K)`` members into a fast :class:`DeepEnsembleController`."""
-        check_num_samples(num_samples)
+        num_samples = check_num_samples(num_samples)
+        seed = check_seed(seed, "DeepEnsemblePolicy.controller")
         self._check_fitted()
         return DeepEnsembleController(self, num_samples=num_samples, seed=seed)
 
@@ -308,8 +311,8 @@ class DeepEnsembleController:
     """
 
     def __init__(self, policy: DeepEnsemblePolicy, *, num_samples: int, seed: int) -> None:
-        self.num_samples = num_samples
-        self.seed = seed
+        self.num_samples = check_num_samples(num_samples)
+        self.seed = check_seed(seed, "DeepEnsembleController")
         k = policy.num_members
         with seeded(seed):
             order = torch.randperm(k)

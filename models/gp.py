@@ -42,7 +42,13 @@ from torch import Tensor
 from models.io import register_policy_kind
 from models.predictive import PredictiveDistribution
 from models.standardized_policy import StandardizedPolicy
-from models.validation import as_tensor_2d, check_num_samples, preserved_modes, seeded
+from models.validation import (
+    as_tensor_2d,
+    check_num_samples,
+    check_seed,
+    preserved_modes,
+    seeded,
+)
 
 __all__ = [
     "ExactGPConfig",
@@ -578,7 +584,9 @@ class _GPPolicyBase(StandardizedPolicy):
         Returns:
             `N x A` distribution in action units with `S x N x A` marginal draws of ``y``.
         """
-        check_num_samples(num_samples)
+        num_samples = check_num_samples(num_samples)
+        if seed is not None:
+            seed = check_seed(seed, f"{type(self).__name__}.predict")
         self._check_fitted()
         z = self._standardized_inputs(inputs)
         with preserved_modes(self):
@@ -717,7 +725,8 @@ class ExactGPPolicy(_GPPolicyBase):
 
     def controller(self, *, num_samples: int, seed: int) -> ExactGPController:
         """A fast control-loop predictor with the training-set factorisation precomputed."""
-        check_num_samples(num_samples)
+        num_samples = check_num_samples(num_samples)
+        seed = check_seed(seed, "ExactGPPolicy.controller")
         self._check_fitted()
         return ExactGPController(self, num_samples=num_samples, seed=seed)
 
@@ -773,8 +782,8 @@ class _GPControllerBase:
     """
 
     def __init__(self, policy: _GPPolicyBase, *, num_samples: int, seed: int) -> None:
-        self.num_samples = num_samples
-        self.seed = seed
+        self.num_samples = check_num_samples(num_samples)
+        self.seed = check_seed(seed, type(self).__name__)
         self._policy = policy
         self._dtype = policy.dtype
         self._input_dim = policy.input_dim
@@ -960,7 +969,8 @@ class SparseGPPolicy(_GPPolicyBase):
 
     def controller(self, *, num_samples: int, seed: int) -> SparseGPController:
         """A fast control-loop predictor with the inducing-point algebra precomputed."""
-        check_num_samples(num_samples)
+        num_samples = check_num_samples(num_samples)
+        seed = check_seed(seed, "SparseGPPolicy.controller")
         self._check_fitted()
         return SparseGPController(self, num_samples=num_samples, seed=seed)
 

@@ -8,6 +8,8 @@ import numpy as np
 import pyro
 import torch
 
+from models.validation import check_seed
+
 __all__ = ["seed_everything"]
 
 
@@ -16,9 +18,11 @@ def seed_everything(seed: int) -> None:
 
     Code in this project takes explicit seeds or generators wherever it can; this covers the
     libraries (Pyro, torch initialisers) that draw from global state.
+
+    Raises:
+        TypeError: ``seed`` is not an integer; ValueError: it is negative (see ``check_seed``).
     """
-    if not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed must be a non-negative int, got {seed!r}")
+    seed = check_seed(seed, "seed_everything")
     random.seed(seed)
     # Legacy global RNG on purpose: third-party code (SB3, sklearn defaults) draws from it.
     np.random.seed(seed % 2**32)  # noqa: NPY002

@@ -15,6 +15,7 @@ __all__ = [
     "as_tensor_2d",
     "check_num_samples",
     "check_policy_arguments",
+    "check_seed",
     "check_training_data",
     "preserved_modes",
     "seeded",
@@ -134,6 +135,36 @@ def check_num_samples(num_samples: int) -> int:
     return int(num_samples)
 
 
+MAX_SEED = 2**63 - 1
+"""The largest seed accepted: torch seeds are 64-bit, and a fit derives ``seed + 1`` from one."""
+
+
+def check_seed(seed: Any, owner: str) -> int:
+    """``seed`` must be an integer in ``[0, MAX_SEED]`` (a Python or NumPy integer, not a bool).
+
+    Nothing is converted silently: ``int(1.5)`` or ``int(True)`` would run seed 1, and a
+    negative seed would only fail later, inside NumPy or torch.
+
+    Args:
+        seed: the seed to check.
+        owner: who takes it (``"BBBPolicy.predict"``), named in the message.
+
+    Returns:
+        ``seed`` as a Python ``int``.
+
+    Raises:
+        TypeError: ``seed`` is not an integer (a float, a bool, a string, ``None``, ...).
+        ValueError: ``seed`` is negative or above ``MAX_SEED``.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise TypeError(
+            f"{owner}: seed must be a non-negative integer, got {seed!r} ({type(seed).__name__})"
+        )
+    if seed < 0 or seed > MAX_SEED:
+        raise ValueError(f"{owner}: seed must be an integer in [0, 2**63 - 1], got {seed!r}")
+    return int(seed)
+
+
 @contextmanager
 def preserved_modes(module: nn.Module) -> Iterator[None]:
     """Restore every submodule's train/eval flag and the grad mode on exit."""
@@ -148,14 +179,16 @@ def preserved_modes(module: nn.Module) -> Iterator[None]:
 
 
 @contextmanager
-def seeded(seed: int | None) -> Iterator[None]:
+def seeded(seed: int | None, owner: str = "seeded") -> Iterator[None]:
     """Run the block with torch's CPU RNG seeded by ``seed``, restoring the global state after.
 
-    With ``seed=None`` the block draws from (and advances) the global RNG as usual.
+    With ``seed=None`` the block draws from (and advances) the global RNG as usual; any other
+    seed is checked by :func:`check_seed` (``owner`` names the caller in its message).
     """
     if seed is None:
         yield
         return
+    seed = check_seed(seed, owner)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         yield

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+
+import numpy as np
 import pytest
 import torch
 from torch import nn
@@ -194,3 +197,46 @@ def test_bad_training_data_raises_value_error(name, corrupt, message):
     x, y = corrupt(x, y)
     with pytest.raises(ValueError, match=message):
         fit(policy, x, y, config=factory.fit_config, seed=0, progress=False)
+
+
+BAD_SEEDS = [-1, 1.5, True, "0"]
+
+
+def _seed_error(seed) -> type[Exception]:
+    """A negative integer is a ValueError; anything that is not an integer a TypeError."""
+    return ValueError if isinstance(seed, int) and not isinstance(seed, bool) else TypeError
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+@pytest.mark.parametrize("seed", BAD_SEEDS, ids=repr)
+def test_bad_seeds_are_refused_by_predict_controller_and_fit(name, seed):
+    """Finding: ``predict(seed=1.5)`` and ``seed=True`` silently ran seed 1, ``seed=-1`` was
+    accepted, and a fit with a negative seed failed inside NumPy (or ran). Every entry point
+    refuses a seed that is not a non-negative integer, naming the owner and the value."""
+    policy = fitted(name)
+    owner = type(policy).__name__
+    value = re.escape(repr(seed))
+    with pytest.raises(_seed_error(seed), match=rf"{owner}\.predict: seed.*{value}"):
+        policy.predict(query(2), num_samples=4, seed=seed)
+    with pytest.raises(_seed_error(seed), match=rf"{owner}\.controller: seed.*{value}"):
+        policy.controller(num_samples=4, seed=seed)
+    factory = POLICY_FACTORIES[name]
+    fresh = factory.build(input_dim=INPUT_DIM, action_dim=ACTION_DIM, dtype=torch.float64)
+    x, y = make_training_data(INPUT_DIM, ACTION_DIM)
+    with pytest.raises(_seed_error(seed), match=rf"fit\({owner}\): seed.*{value}"):
+        fit(fresh, x, y, config=factory.fit_config, seed=seed, progress=False)
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_controller_refuses_no_seed_and_numpy_seeds_equal_python_ones(name):
+    """The protocol's controller takes ``seed: int``: ``None`` would give unreproducible draws."""
+    policy = fitted(name)
+    with pytest.raises(TypeError, match=r"controller.*seed.*None"):
+        policy.controller(num_samples=4, seed=None)
+    x = query(3)
+    a = policy.predict(x, num_samples=4, seed=np.int64(7))
+    b = policy.predict(x, num_samples=4, seed=7)
+    torch.testing.assert_close(a.samples, b.samples, rtol=0, atol=0)
+    ca = policy.controller(num_samples=np.int64(4), seed=np.int64(7))(x)
+    cb = policy.controller(num_samples=4, seed=7)(x)
+    torch.testing.assert_close(ca.std, cb.std, rtol=0, atol=0)

@@ -21,7 +21,14 @@ from models.io import (
     save_policy,
 )
 from models.normalization import Standardizer
-from models.validation import as_tensor_2d, check_num_samples, preserved_modes, seeded
+from models.seeding import seed_everything
+from models.validation import (
+    as_tensor_2d,
+    check_num_samples,
+    check_seed,
+    preserved_modes,
+    seeded,
+)
 
 
 def test_standardizer_matches_population_statistics_and_inverts():
@@ -83,6 +90,43 @@ def test_as_tensor_2d_reports_float32_overflow_apart_from_nan_and_inf():
     largest = torch.finfo(torch.float32).max
     ok = as_tensor_2d(np.array([[largest, -largest]]), width=2, name="x", dtype=torch.float32)
     assert torch.isfinite(ok).all()
+
+
+@pytest.mark.parametrize(
+    ("seed", "error", "message"),
+    [
+        (-1, ValueError, r"owner: seed must be an integer in \[0, 2\*\*63 - 1\], got -1"),
+        (2**63, ValueError, "got 9223372036854775808"),
+        (1.5, TypeError, r"owner: seed must be a non-negative integer, got 1.5 \(float\)"),
+        (True, TypeError, r"got True \(bool\)"),
+        (np.bool_(True), TypeError, "got np.True_"),
+        ("0", TypeError, r"got '0' \(str\)"),
+        (None, TypeError, r"got None \(NoneType\)"),
+        (np.float64(2.0), TypeError, "float64"),
+    ],
+)
+def test_check_seed_refuses_what_is_not_a_non_negative_integer(seed, error, message):
+    with pytest.raises(error, match=message):
+        check_seed(seed, "owner")
+
+
+def test_check_seed_returns_python_ints_and_seeded_and_seed_everything_use_it():
+    for value in (0, 7, np.int64(7), np.uint32(7), 2**63 - 1):
+        assert check_seed(value, "owner") == int(value)
+        assert type(check_seed(value, "owner")) is int
+    with seeded(np.int64(3)):
+        a = torch.rand(2)
+    with seeded(3):
+        b = torch.rand(2)
+    assert torch.equal(a, b)
+    with pytest.raises(TypeError, match=r"who: seed .*1.5"), seeded(1.5, "who"):
+        pass
+    with pytest.raises(ValueError, match=r"seeded: seed .*-1"), seeded(-1):
+        pass
+    with pytest.raises(TypeError, match=r"seed_everything: seed .*True"):
+        seed_everything(True)
+    with pytest.raises(ValueError, match=r"seed_everything: seed .*-2"):
+        seed_everything(-2)
 
 
 def test_preserved_modes_restores_flags_and_grad():
