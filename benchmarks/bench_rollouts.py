@@ -24,8 +24,9 @@ inside the loop. Reported, as medians over the repeats:
   median. Issue target for HalfCheetah: at most 1;
 * the same ratio from the in-loop timing (policy calls / everything else in the BBB rollout);
 * per-call milliseconds of the policy callable, of the controller alone, and of a bare chain of
-  batched matmuls on the same weights (``benchmarks.bench_predictive.bare_chain``), so that the
-  adapter's and the controller's overheads can be read off;
+  batched matmuls on the same weights (``benchmarks.bench_predictive.bare_chain``), timed side
+  by side in rotating rounds (:func:`benchmarks.timing.time_rotating`), so that the adapter's
+  and the controller's overheads can be read off;
 * with ``profile``: the top functions by own time (cProfile) of one HalfCheetah BBB rollout;
 * with ``--baseline-rev REV``: the controller and the policy adapter as of git revision ``REV``
   (their files loaded beside today's, the weights identical), run in the same interleaved loop,
@@ -62,11 +63,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils import benchmark
 
 import envs  # noqa: F401  (registers the domains)
 import inference  # noqa: F401  (registers the fit routines)
 from benchmarks.bench_predictive import bare_chain
+from benchmarks.timing import command_line, time_rotating
 from envs.contexts import Context
 from envs.demonstrations import collect_demonstrations
 from envs.domains import Domain, get_domain
@@ -80,6 +81,8 @@ from models.validation import preserved_modes, seeded
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SLIDING_BLOCK_MASSES = (5.0, 25.0, 50.0, 65.0, 90.0)
+#: Target seconds of one block of the per-call timings (:func:`benchmarks.timing.time_rotating`).
+PER_CALL_BLOCK_SECONDS = 0.04
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -107,7 +110,8 @@ class RolloutBenchmarkConfig:
     half_cheetah_repeats: int = 5
     """Timed rollouts per variant for HalfCheetah."""
     min_run_time: float = 1.0
-    """Seconds per per-call timing (``torch.utils.benchmark``'s ``blocked_autorange``)."""
+    """Seconds per callable of the per-call timings, split into rotating rounds of blocks of
+    about 40 ms (:func:`benchmarks.timing.time_rotating`; at least 3 rounds)."""
     profile: bool = True
     """Profile one HalfCheetah BBB rollout with cProfile."""
     baseline_rev: str | None = None
@@ -352,27 +356,6 @@ def fit_bbb_on_demonstrations(
     return policy, data.inputs, info
 
 
-def median_call_seconds(
-    fns: dict[str, Callable[[], Any]], min_run_time: float, rounds: int = 5
-) -> dict[str, float]:
-    """Median seconds per call of each function, measured in alternating rounds.
-
-    Each round times every function once (``blocked_autorange`` for ``min_run_time / rounds``
-    seconds); the result is the median over rounds, so all functions see the same load.
-    """
-    for fn in fns.values():  # warm-up
-        for _ in range(3):
-            fn()
-    per_round: dict[str, list[float]] = {name: [] for name in fns}
-    for _ in range(rounds):
-        for name, fn in fns.items():
-            timer = benchmark.Timer(stmt="fn()", globals={"fn": fn}, num_threads=1)
-            per_round[name].append(
-                timer.blocked_autorange(min_run_time=min_run_time / rounds).median
-            )
-    return {name: statistics.median(times) for name, times in per_round.items()}
-
-
 def profile_rollout(run: Callable[[], Any], top: int = 15) -> list[dict[str, Any]]:
     """Top functions by own time (cProfile) of one call of ``run``."""
     profiler = cProfile.Profile()
@@ -504,10 +487,12 @@ def bench_case(
     }
     if baseline is not None:
         calls["baseline_policy_fn_ms"] = lambda: base_fn(windows)
-    per_call = {
-        name: 1e3 * seconds
-        for name, seconds in median_call_seconds(calls, config.min_run_time).items()
-    }
+    # Side by side in rotating rounds of ~40 ms blocks, about min_run_time seconds per callable.
+    rounds = max(3, round(config.min_run_time / PER_CALL_BLOCK_SECONDS))
+    call_times = time_rotating(
+        calls, rounds=rounds, block_seconds=config.min_run_time / rounds, warmup=3
+    )
+    per_call = {name: 1e3 * seconds for name, seconds in call_times.medians().items()}
     per_call["physics_and_rollout_per_step_ms"] = (
         1e3 * variants["random_actions"]["wall_s_median"] / case.horizon
     )
@@ -532,6 +517,7 @@ def bench_case(
         ),
         "target_policy_over_physics": case.target_policy_over_physics,
         "per_call": per_call,
+        "per_call_timing": call_times.to_json(),
     }
     if case.target_policy_over_physics is not None:
         row["meets_target"] = bool(row["policy_over_physics"] <= case.target_policy_over_physics)
@@ -633,7 +619,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.no_profile:
         config = replace(config, profile=False)
     results = run_rollout_benchmark(config)
-    results["command"] = " ".join(["python -m benchmarks.bench_rollouts", *(argv or sys.argv[1:])])
+    results["command"] = command_line("python -m benchmarks.bench_rollouts", argv)
     print(format_table(results))
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(results, indent=2, allow_nan=False))
