@@ -6,21 +6,28 @@ unless stated otherwise, each number the median of repeats:
 1. Exact GP, marginal likelihood: seconds per step (one loss + gradient evaluation) and the
    wall time of a whole default L-BFGS fit (to convergence or to the default budget of 100
    iterations, whichever comes first; the row says which) against `n`, with the solver that
-   actually ran (recorded from linear_operator);
+   actually ran (recorded from linear_operator); where CG is timed too (from ``cg_min_n``), the
+   Cholesky and CG steps alternate, so that their ratio is measured side by side;
 2. the same against the input dimension `D` at fixed `n`;
 3. sparse variational GP: k-means initialisation, seconds per minibatch step and total fit time
    up to 100,000 points (plus a held-out RMSE, to show the fit is not a no-op);
 4. per-call cost of the controllers for one observation (and a batch of 16): exact GP at 1,000
    and 5,000 points, sparse GP, deep ensembles of 5 and 25 members; and, for comparison, one
-   ``predict`` call (GPyTorch's path, which re-factorises the training covariance).
+   ``predict`` call (GPyTorch's path, which re-factorises the training covariance), the calls
+   timed side by side in rotating rounds (:func:`benchmarks.timing.time_rotating`).
 
-Run (the full run took about 20 minutes of wall time on a shared, loaded 2-core machine,
+From ``large_n`` (5,000) points one exact-GP step or ``predict`` call takes tens of seconds
+here: those are timed ``large_n_repeats`` times (3 by default, alternating), without a warm-up
+(the cost is the O(A n^3) algebra, not a first-call effect). Every row records its repeats; a
+row timed once says ``"statistic": "single run"``.
+
+Run (the full run takes about 25 minutes of wall time on a shared, loaded 2-core machine,
 ``--quick`` about 2):
 
     nice -n 10 .venv/bin/python -m benchmarks.bench_gp --threads 1
     nice -n 10 .venv/bin/python -m benchmarks.bench_gp --quick
 
-It prints a table and writes JSON (``benchmarks/results/gp.json`` by default).
+It prints a table and writes JSON with its command (``benchmarks/results/gp.json`` by default).
 :func:`run_gp_benchmark` runs it for a :class:`GPBenchmarkConfig` (``benchmarks/run_all.py``).
 """
 
@@ -30,7 +37,6 @@ import argparse
 import json
 import math
 import platform
-import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -42,6 +48,7 @@ from typing import Any
 import gpytorch
 import torch
 
+from benchmarks.timing import RotatingTimes, command_line, time_rotating
 from inference.ensemble import DeepEnsembleFitConfig
 from inference.fit import fit
 from inference.gp import ExactGPFitConfig, SparseGPFitConfig, negative_log_marginal_likelihood
@@ -80,11 +87,18 @@ class GPBenchmarkConfig:
     num_inducing: int = 256
     """Inducing points of the sparse GP."""
     repeats: int = 5
-    """Repeats of each step timing (one run from 5,000 points: the cost is the algebra)."""
+    """Repeats of each step timing below ``large_n`` (after one warm-up step)."""
+    large_n: int = 5000
+    """From this `n` on, exact-GP steps and ``predict`` calls take tens of seconds: they are
+    timed ``large_n_repeats`` times, without a warm-up."""
+    large_n_repeats: int = 3
+    """Repeats (alternating Cholesky/CG; rounds of the controller timing) from ``large_n``."""
     controller_sizes: tuple[int, ...] = (1000, 5000)
     """Exact-GP training sizes of the controller timings."""
     controller_repeats: int = 20
-    """Blocks of 20 calls per controller timing."""
+    """Rotating rounds of the controller timings (below ``large_n``)."""
+    controller_block_seconds: float = 0.1
+    """Target seconds of one block of controller calls."""
     ensemble_members: tuple[int, ...] = (5, 25)
     """Deep-ensemble sizes of the controller timings."""
     ensemble_steps: int = 50
@@ -97,12 +111,19 @@ class GPBenchmarkConfig:
             "sparse_steps",
             "num_inducing",
             "repeats",
+            "large_n",
+            "large_n_repeats",
             "controller_repeats",
             "ensemble_steps",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"GPBenchmarkConfig: {name} must be an int >= 1, got {value!r}")
+        if not self.controller_block_seconds > 0:
+            raise ValueError(
+                "GPBenchmarkConfig: controller_block_seconds must be > 0, got "
+                f"{self.controller_block_seconds!r}"
+            )
         value = self.converge_max_n
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ValueError(
@@ -137,32 +158,25 @@ def make_problem(num_rows: int, input_dim: int, *, seed: int) -> tuple[torch.Ten
     return 2.0 * z + 1.0, torch.sin(z @ w) + noise
 
 
-def median_seconds(fn: Callable[[], Any], *, repeats: int, warmup: int = 1) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+def statistic(repeats: int, alternating: bool = False) -> str:
+    if repeats == 1:
+        return "single run"
+    return f"median of {repeats} runs" + (" (alternating Cholesky/CG)" if alternating else "")
 
 
-def exact_gp_step_seconds(
-    policy: ExactGPPolicy, *, repeats: int, warmup: int = 1
-) -> tuple[float, str]:
-    """Median seconds of one marginal-likelihood evaluation with its gradient, and the solver."""
+def exact_gp_step(policy: ExactGPPolicy, record: dict[str, str]) -> Callable[[], None]:
+    """One marginal-likelihood evaluation with its gradient under the policy's solver settings;
+    the solver that ran goes to ``record["solver_used"]``."""
     model = policy.model
 
     def step() -> None:
-        model.zero_grad(set_to_none=True)
-        negative_log_marginal_likelihood(policy).backward()
+        model.train()
+        with record_linear_algebra() as used, policy.solver_settings():
+            model.zero_grad(set_to_none=True)
+            negative_log_marginal_likelihood(policy).backward()
+        record["solver_used"] = used.solver_used
 
-    model.train()
-    with record_linear_algebra() as used, policy.solver_settings():
-        seconds = median_seconds(step, repeats=repeats, warmup=warmup)
-    model.eval()
-    return seconds, used.solver_used
+    return step
 
 
 def conditioned_exact_gp(x, y, *, solver: str = "cholesky") -> ExactGPPolicy:
@@ -173,26 +187,49 @@ def conditioned_exact_gp(x, y, *, solver: str = "cholesky") -> ExactGPPolicy:
     return policy
 
 
+def time_exact_steps(
+    policies: dict[str, ExactGPPolicy], *, repeats: int, warmup: int
+) -> tuple[RotatingTimes, dict[str, str]]:
+    """Steps of the policies alternating (rotating order), ``repeats`` each after ``warmup``."""
+    records: dict[str, dict[str, str]] = {name: {} for name in policies}
+    steps = {name: exact_gp_step(p, records[name]) for name, p in policies.items()}
+    for step in steps.values():
+        for _ in range(warmup):
+            step()
+    times = time_rotating(steps, rounds=repeats, calls={name: 1 for name in steps})
+    for policy in policies.values():
+        policy.model.eval()
+    return times, {name: r["solver_used"] for name, r in records.items()}
+
+
 def bench_exact_n(
-    sizes, converge_max_n: int, repeats: int, log, cg_min_n: int = 2000
+    sizes,
+    converge_max_n: int,
+    repeats: int,
+    log,
+    cg_min_n: int = 2000,
+    large_n: int = 5000,
+    large_n_repeats: int = 3,
 ) -> list[dict[str, Any]]:
     rows = []
     for n in sizes:
-        for solver in ("cholesky", "cg"):
-            if solver == "cg" and n < cg_min_n:
-                continue  # CG only pays off (if at all) for large n
-            x, y = make_problem(n, INPUT_DIM, seed=n)
-            policy = conditioned_exact_gp(x, y, solver=solver)
-            # From 5,000 points one step takes about a minute here: one timed run, no warm-up
-            # (the cost is the O(A n^3) algebra, not a first-call effect).
-            reps, warmup = (repeats, 1) if n < 5000 else (1, 0)
-            step, used = exact_gp_step_seconds(policy, repeats=reps, warmup=warmup)
+        solvers = ("cholesky", "cg") if n >= cg_min_n else ("cholesky",)  # CG pays off, if at
+        x, y = make_problem(n, INPUT_DIM, seed=n)  # all, only for large n
+        policies = {solver: conditioned_exact_gp(x, y, solver=solver) for solver in solvers}
+        reps, warmup = (repeats, 1) if n < large_n else (large_n_repeats, 0)
+        times, used = time_exact_steps(policies, repeats=reps, warmup=warmup)
+        for solver in solvers:
             row = {"n": n, "input_dim": INPUT_DIM, "outputs": ACTION_DIM, "solver": solver}
-            row.update({"solver_used": used, "step_s": step, "step_repeats": reps})
+            row.update({"solver_used": used[solver], "step_s": times.median(solver)})
+            row.update({"step_repeats": reps, "statistic": statistic(reps, len(solvers) > 1)})
+            row["step_s_all"] = times.per_round[solver]
+            if solver == "cg":
+                row["cholesky_over_cg"] = times.ratio("cholesky", "cg")
             if solver == "cholesky" and n <= converge_max_n:
                 row.update(fit_to_convergence(x, y))
             rows.append(row)
             log(row)
+        del policies
     return rows
 
 
@@ -215,10 +252,13 @@ def bench_exact_dim(dims, n: int, repeats: int, log, fit: bool = True) -> list[d
     rows = []
     for d in dims:
         x, y = make_problem(n, d, seed=d)
-        policy = conditioned_exact_gp(x, y)
-        step, used = exact_gp_step_seconds(policy, repeats=repeats)
+        times, used = time_exact_steps(
+            {"cholesky": conditioned_exact_gp(x, y)}, repeats=repeats, warmup=1
+        )
         row = {"n": n, "input_dim": d, "outputs": ACTION_DIM, "solver": "cholesky"}
-        row.update({"solver_used": used, "step_s": step, "step_repeats": repeats})
+        row.update({"solver_used": used["cholesky"], "step_s": times.median("cholesky")})
+        row.update({"step_repeats": repeats, "statistic": statistic(repeats)})
+        row["step_s_all"] = times.per_round["cholesky"]
         if fit:
             row.update(fit_to_convergence(x, y))
         rows.append(row)
@@ -264,16 +304,6 @@ def bench_sparse(sizes, num_steps: int, num_inducing: int, log):
     return rows, last
 
 
-def time_calls(fn: Callable[[], Any], *, repeats: int) -> float:
-    """Median per-call seconds over ``repeats`` blocks of 20 calls (timer resolution)."""
-
-    def block() -> None:
-        for _ in range(20):
-            fn()
-
-    return median_seconds(block, repeats=repeats, warmup=2) / 20
-
-
 def bench_controllers(
     exact_sizes,
     sparse_policy,
@@ -281,6 +311,9 @@ def bench_controllers(
     log,
     ensemble_members: tuple[int, ...] = (5, 25),
     ensemble_steps: int = 50,
+    large_n: int = 5000,
+    large_n_repeats: int = 3,
+    block_seconds: float = 0.1,
 ) -> list[dict[str, Any]]:
     rows = []
     g = torch.Generator().manual_seed(7)
@@ -310,17 +343,26 @@ def bench_controllers(
         q1, q16 = one.to(policy.dtype), batch.to(policy.dtype)
         row = {"family": family, **info, "num_samples": controller.num_samples}
         row["setup_s"] = setup
-        row["call_1_s"] = time_calls(lambda c=controller, q=q1: c(q), repeats=repeats)
-        row["call_16_s"] = time_calls(lambda c=controller, q=q16: c(q), repeats=repeats)
-        # GPyTorch's predict re-factorises the training covariance each call: few repeats.
-        big = family == "exact_gp" and info["n"] >= 5000
-        predict_reps = (1 if big else 3) if family == "exact_gp" else repeats
-        row["predict_1_s"] = median_seconds(
-            lambda p=policy, q=q1: p.predict(q, num_samples=1),
-            repeats=predict_reps,
-            warmup=0 if big else 1,
+        # GPyTorch's predict re-factorises the training covariance every call: from large_n
+        # points a call takes tens of seconds, so fewer rounds and no warm-up for it.
+        big = family == "exact_gp" and info["n"] >= large_n
+        rounds = large_n_repeats if big else repeats
+        times = time_rotating(
+            {
+                "call_1": lambda c=controller, q=q1: c(q),
+                "call_16": lambda c=controller, q=q16: c(q),
+                "predict_1": lambda p=policy, q=q1: p.predict(q, num_samples=1),
+            },
+            rounds=rounds,
+            block_seconds=block_seconds,
+            calls={"predict_1": 1} if big else None,
         )
-        row["predict_repeats"] = predict_reps
+        for name in ("call_1", "call_16", "predict_1"):
+            row[f"{name}_s"] = times.median(name)
+        row["predict_repeats"] = rounds
+        row["statistic"] = "single run" if rounds == 1 else f"median of {rounds} rotating rounds"
+        row["predict_over_call_1"] = times.ratio("predict_1", "call_1")
+        row["timing"] = times.to_json()
         rows.append(row)
         log(row)
     return rows
@@ -335,8 +377,8 @@ def format_table(results: dict[str, Any]) -> str:
     lines = [f"threads={results['meta']['torch_threads']}  quick={results['meta']['quick']}"]
     lines.append("\nExact GP marginal likelihood (6 outputs)")
     lines.append(
-        f"{'n':>6} {'D':>4} {'solver':>9} {'ran':>9} {'s/step':>9} {'fit s':>8} {'evals':>6} "
-        f"{'conv':>5}   (fit: default L-BFGS, at most 100 iterations)"
+        f"{'n':>6} {'D':>4} {'solver':>9} {'ran':>9} {'s/step':>9} {'runs':>4} {'fit s':>8} "
+        f"{'evals':>6} {'conv':>5}   (fit: default L-BFGS, at most 100 iterations)"
     )
     for row in results["exact_gp_vs_n"] + results["exact_gp_vs_dim"]:
         fit_s = f"{row['fit_s']:8.1f}" if "fit_s" in row else f"{'-':>8}"
@@ -344,7 +386,12 @@ def format_table(results: dict[str, Any]) -> str:
         conv = f"{row['fit_converged']!s:>5}" if "fit_s" in row else f"{'-':>5}"
         lines.append(
             f"{row['n']:>6} {row['input_dim']:>4} {row['solver']:>9} {row['solver_used']:>9} "
-            f"{row['step_s']:9.3f} {fit_s} {evals} {conv}"
+            f"{row['step_s']:9.3f} {row['step_repeats']:>4} {fit_s} {evals} {conv}"
+            + (
+                f"   Cholesky/CG {row['cholesky_over_cg']['of_medians']:.2f}x"
+                if "cholesky_over_cg" in row
+                else ""
+            )
         )
     lines.append("\nSparse variational GP (minibatch ELBO)")
     lines.append(
@@ -360,7 +407,7 @@ def format_table(results: dict[str, Any]) -> str:
     lines.append("\nControllers, HalfCheetah-sized (43 inputs, 6 outputs), per call")
     lines.append(
         f"{'family':>10} {'size':>10} {'setup s':>8} {'1 obs ms':>9} {'16 obs ms':>9} "
-        f"{'predict ms':>10}"
+        f"{'predict ms':>10} {'rounds':>6}"
     )
     for row in results["controllers"]:
         size = (
@@ -372,7 +419,8 @@ def format_table(results: dict[str, Any]) -> str:
         )
         lines.append(
             f"{row['family']:>10} {size:>10} {row['setup_s']:8.3f} {1e3 * row['call_1_s']:9.3f} "
-            f"{1e3 * row['call_16_s']:9.3f} {1e3 * row['predict_1_s']:10.2f}"
+            f"{1e3 * row['call_16_s']:9.3f} {1e3 * row['predict_1_s']:10.2f} "
+            f"{row['predict_repeats']:>6}"
         )
     return "\n".join(lines)
 
@@ -402,11 +450,18 @@ def run_gp_benchmark(
             "cpu_count": _cpu_count(),
             "date_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             "problem": "six ridge functions sin(z w_a) + N(0, 0.1^2), z ~ N(0, I), x = 2 z + 1",
-            "statistic": "median of repeats",
+            "statistic": "median of repeats (alternating where compared); rows timed once say"
+            ' "single run"',
         }
     }
     results["exact_gp_vs_n"] = bench_exact_n(
-        config.exact_sizes, config.converge_max_n, config.repeats, log, config.cg_min_n
+        config.exact_sizes,
+        config.converge_max_n,
+        config.repeats,
+        log,
+        config.cg_min_n,
+        config.large_n,
+        config.large_n_repeats,
     )
     results["exact_gp_vs_dim"] = bench_exact_dim(
         config.dims, config.dim_n, config.repeats, log, config.fit_dims
@@ -421,6 +476,9 @@ def run_gp_benchmark(
         log,
         config.ensemble_members,
         config.ensemble_steps,
+        config.large_n,
+        config.large_n_repeats,
+        config.controller_block_seconds,
     )
     results["meta"]["total_s"] = time.perf_counter() - started
     return results
@@ -439,10 +497,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     torch.set_num_threads(args.threads)
     config = GPBenchmarkConfig.quick() if args.quick else GPBenchmarkConfig()
     results = run_gp_benchmark(config)
-    results["meta"]["command"] = " ".join([Path(sys.argv[0]).name, *(argv or sys.argv[1:])])
+    results["meta"]["command"] = command_line("python -m benchmarks.bench_gp", argv)
     print(format_table(results))
     args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(results, indent=2))
+    args.output.write_text(json.dumps(results, indent=2, allow_nan=False) + "\n")
     print(f"\nwrote {args.output} ({results['meta']['total_s']:.0f} s)")
     return results
 

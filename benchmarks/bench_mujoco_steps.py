@@ -11,11 +11,17 @@ Variants, each running ``--steps`` control steps after a seeded reset:
   reward and skips Gymnasium's bookkeeping, so it bounds what replacing the loop could gain;
 * ``expert only``: the expert's forward pass alone at B=1 and B=N.
 
+The variants of a domain are timed side by side in rotating rounds
+(:func:`benchmarks.timing.time_rotating`): after one untimed run of each, every round runs each
+variant once, the order rotating between rounds; each figure is the median over ``--rounds``
+rounds, and each rate's ratio to ``gym.make single`` is reported as the ratio of the medians and
+as the median of the per-round ratios.
+
 Usage::
 
-    nice -n 10 .venv/bin/python benchmarks/bench_mujoco_steps.py --steps 1000 --batch 10
+    nice -n 5 .venv/bin/python -m benchmarks.bench_mujoco_steps --steps 1000 --batch 10
 
-Prints a table and writes JSON (default ``reports/experts/bench_mujoco_steps.json``).
+Prints a table and writes JSON with its command (default ``benchmarks/results/mujoco_steps.json``).
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ import platform
 import sys
 import time
 from collections.abc import Callable
+from datetime import UTC, datetime
 from pathlib import Path
 
 import gymnasium as gym
@@ -35,38 +42,17 @@ import numpy as np
 import torch
 from mujoco import rollout
 
+from benchmarks.timing import command_line, time_rotating
 from envs.domains import get_domain
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
-def time_call(fn: Callable[[], int], repeats: int) -> tuple[float, int]:
-    """Best wall time of ``repeats`` runs of ``fn`` (which returns the env steps it took)."""
-    best, steps = float("inf"), 0
-    for _ in range(repeats):
-        start = time.perf_counter()
-        steps = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, steps
-
-
-def bench_domain(name: str, num_steps: int, batch: int, repeats: int) -> list[dict]:
+def bench_domain(name: str, num_steps: int, batch: int, rounds: int) -> list[dict]:
     domain = get_domain(name)
     context = domain.family.get_context("0")
     expert = domain.make_expert(context)
-    rows = []
-
-    def record(variant: str, num_envs: int, seconds: float, steps: int) -> None:
-        rows.append(
-            {
-                "domain": name,
-                "variant": variant,
-                "num_envs": num_envs,
-                "env_steps": steps,
-                "seconds": seconds,
-                "env_steps_per_second": steps / seconds,
-            }
-        )
+    variants: dict[str, tuple[int, Callable[[], int]]] = {}  # name: (num_envs, run)
 
     env = domain.make_env(context)
 
@@ -76,7 +62,7 @@ def bench_domain(name: str, num_steps: int, batch: int, repeats: int) -> list[di
             obs, *_ = env.step(expert(obs[None], step=t)[0])
         return num_steps
 
-    record("gym.make single", 1, *time_call(run_gym, repeats))
+    variants["gym.make single"] = (1, run_gym)
 
     for num_envs in (1, batch):
         batched = domain.make_batched_env([context] * num_envs, horizon=num_steps)
@@ -87,7 +73,7 @@ def bench_domain(name: str, num_steps: int, batch: int, repeats: int) -> list[di
                 obs, *_ = batched.step(expert(obs, step=t))
             return num_steps * num_envs
 
-        record(f"batched B={num_envs}", num_envs, *time_call(run_batched, repeats))
+        variants[f"batched B={num_envs}"] = (num_envs, run_batched)
 
     # mujoco.rollout: same models, the observation read from the returned state.
     batched = domain.make_batched_env([context] * batch, horizon=num_steps)
@@ -115,7 +101,7 @@ def bench_domain(name: str, num_steps: int, batch: int, repeats: int) -> list[di
             state = out[:, -1, :].copy()
         return num_steps * batch
 
-    record(f"mujoco.rollout B={batch}", batch, *time_call(run_rollout, repeats))
+    variants[f"mujoco.rollout B={batch}"] = (batch, run_rollout)
 
     for num_envs in (1, batch):
         obs = np.random.default_rng(0).normal(size=(num_envs, domain.observation_dim))
@@ -125,7 +111,37 @@ def bench_domain(name: str, num_steps: int, batch: int, repeats: int) -> list[di
                 expert(obs, step=t)
             return num_steps * num_envs
 
-        record(f"expert only B={num_envs}", num_envs, *time_call(run_expert, repeats))
+        variants[f"expert only B={num_envs}"] = (num_envs, run_expert)
+
+    steps = {variant: run() for variant, (_, run) in variants.items()}  # warm-up, and the counts
+    times = time_rotating(
+        {variant: run for variant, (_, run) in variants.items()},
+        rounds=rounds,
+        calls={variant: 1 for variant in variants},  # one whole run per round, warmed up above
+    )
+    single = "gym.make single"
+    rows = []
+    for variant, (num_envs, _) in variants.items():
+        seconds = times.median(variant)
+        # rate / single rate = (steps / s) / (single steps / single s)
+        ratio = times.ratio(single, variant)
+        scale = steps[variant] / steps[single]
+        rows.append(
+            {
+                "domain": name,
+                "variant": variant,
+                "num_envs": num_envs,
+                "env_steps": steps[variant],
+                "seconds": seconds,
+                "seconds_all": times.per_round[variant],
+                "env_steps_per_second": steps[variant] / seconds,
+                "rate_over_gym_single": {
+                    "of_medians": scale * ratio["of_medians"],
+                    "median_of_rounds": scale * ratio["median_of_rounds"],
+                },
+            }
+        )
+    env.close()
     return rows
 
 
@@ -134,39 +150,57 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--domains", nargs="+", default=["HalfCheetah", "Swimmer"])
     parser.add_argument("--steps", type=int, default=1000, help="control steps per run")
     parser.add_argument("--batch", type=int, default=10, help="rows of the batched variants")
-    parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
+    parser.add_argument("--rounds", type=int, default=5, help="rotating rounds (medians over them)")
     parser.add_argument(
-        "--out", default=str(REPO_ROOT / "reports" / "experts" / "bench_mujoco_steps.json")
+        "--out", default=str(REPO_ROOT / "benchmarks" / "results" / "mujoco_steps.json")
     )
     args = parser.parse_args(argv)
+    if args.rounds < 1 or args.steps < 1 or args.batch < 1:
+        parser.error("--rounds, --steps and --batch must be >= 1")
     torch.set_num_threads(1)
+    load_at_start = list(os.getloadavg())
+    started = time.perf_counter()
     rows = []
     for name in args.domains:
-        rows += bench_domain(name, args.steps, args.batch, args.repeats)
-    print(f"{'domain':<12} {'variant':<22} {'env steps/s':>12} {'us/env step':>12}")
+        rows += bench_domain(name, args.steps, args.batch, args.rounds)
+    print(
+        f"medians over {args.rounds} rotating rounds; rate / gym.make single: of the medians "
+        "(median of the per-round ratios)"
+    )
+    print(
+        f"{'domain':<12} {'variant':<22} {'env steps/s':>12} {'us/env step':>12} {'x single':>16}"
+    )
     for row in rows:
+        ratio = row["rate_over_gym_single"]
         print(
             f"{row['domain']:<12} {row['variant']:<22} {row['env_steps_per_second']:>12.0f} "
-            f"{1e6 / row['env_steps_per_second']:>12.1f}"
+            f"{1e6 / row['env_steps_per_second']:>12.1f} "
+            f"{ratio['of_medians']:>7.2f} ({ratio['median_of_rounds']:.2f})"
         )
     result = {
-        "command": " ".join([Path(sys.argv[0]).name, *(argv or sys.argv[1:])]),
+        "benchmark": "bench_mujoco_steps",
+        "command": command_line("python -m benchmarks.bench_mujoco_steps", argv),
+        "date_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "steps": args.steps,
         "batch": args.batch,
-        "repeats": args.repeats,
+        "rounds": args.rounds,
+        "statistic": f"median over {args.rounds} rotating rounds (one run of each variant each)",
         "machine": {
             "platform": platform.platform(),
             "processor": platform.processor(),
             "cpu_count": os.cpu_count(),
-            "load_average_1min": os.getloadavg()[0],
+            "load_average_at_start": load_at_start,
+            "load_average_at_end": list(os.getloadavg()),
+            "torch_threads": torch.get_num_threads(),
         },
         "versions": {"mujoco": mujoco.__version__, "gymnasium": gym.__version__},
+        "wall_time_s": time.perf_counter() - started,
         "results": rows,
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {out}")
+    out.write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
+    print(f"wrote {out} ({result['wall_time_s']:.0f} s)")
     return 0
 
 

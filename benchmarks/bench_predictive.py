@@ -14,13 +14,19 @@ MC-dropout batched against a Python loop over 100 dropout masks; the thakur2019 
 controller; and SVI steps per second for BBB and thakur2019 on 20,000 synthetic windows (with the
 default ``SVIConfig.loss``; ``benchmarks/bench_training.py`` compares the loss paths).
 
-Every number is the median over repeated blocks of ``torch.utils.benchmark.Timer`` after a
-warm-up, with ``torch.set_num_threads(1)``. Targets (issue 2): the controller at least 50x faster
-than ``Predictive(parallel=True)`` and within 3x of the bare matmuls.
+The variants compared with each other are timed side by side in rotating rounds
+(:func:`benchmarks.timing.time_rotating`): every round times each variant of a case once, as one
+block of calls of about ``--block-seconds`` (the number of calls calibrated per variant after a
+warm-up; one call where a call is slower than a block), the order rotating between rounds; every
+number is the median over ``--rounds`` rounds of the seconds per call, and every ratio is
+reported as the ratio of the medians and as the median of the per-round ratios.
+``torch.set_num_threads(1)``. Targets (issue 6): the controller at least 50x faster than
+``Predictive(parallel=True)`` and within 3x of the bare matmuls.
 
-Usage: ``.venv/bin/python benchmarks/bench_predictive.py [--output PATH] [--min-run-time S]
-[--skip-svi]``; writes a table to stdout and JSON to ``benchmarks/results/predictive.json``.
-:func:`run_predictive_benchmark` is the same run as a function (``benchmarks/run_all.py``).
+Usage: ``.venv/bin/python -m benchmarks.bench_predictive [--output PATH] [--rounds R]
+[--block-seconds S] [--skip-svi]``; writes a table to stdout and JSON (with the command) to
+``benchmarks/results/predictive.json``. :func:`run_predictive_benchmark` is the same run as a
+function (``benchmarks/run_all.py``).
 """
 
 from __future__ import annotations
@@ -31,15 +37,17 @@ import os
 import platform
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 
 import pyro
 import torch
 from pyro.infer import Predictive
 from torch import nn
-from torch.utils import benchmark
 
 import inference  # noqa: F401  (registers the fit routines)
+from benchmarks.timing import RotatingTimes, command_line, time_rotating
 from inference.fit import fit
 from inference.svi import SVIConfig, resolve_batching
 from models.bbb import BBBConfig, BBBPolicy
@@ -58,11 +66,27 @@ def make_windows(num_rows: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tens
     return x, y
 
 
-def median_seconds(fn, min_run_time: float) -> float:
-    for _ in range(5):  # warm-up
-        fn()
-    timer = benchmark.Timer(stmt="fn()", globals={"fn": fn}, num_threads=1)
-    return timer.blocked_autorange(min_run_time=min_run_time).median
+@dataclass(frozen=True)
+class Timing:
+    """How each case's variants are timed (:func:`benchmarks.timing.time_rotating`)."""
+
+    rounds: int
+    """Rotating rounds; every variant is timed once per round."""
+    block_seconds: float
+    """Target wall time of one block of calls."""
+
+    def run(self, fns: dict) -> RotatingTimes:
+        """Time ``fns`` side by side in rotating rounds (each after 2 warm-up calls)."""
+        return time_rotating(fns, rounds=self.rounds, block_seconds=self.block_seconds)
+
+
+def timed_row(times: RotatingTimes, ratios: dict[str, tuple[str, str]]) -> dict:
+    """The medians, the named ratios (of medians and median of rounds) and the raw rounds."""
+    return {
+        "seconds": times.medians(),
+        "ratios": {key: times.ratio(num, den) for key, (num, den) in ratios.items()},
+        "timing": times.to_json(),
+    }
 
 
 def bare_chain(controller) -> Callable[[torch.Tensor], torch.Tensor]:
@@ -84,7 +108,7 @@ def bench_bbb(
     hidden: tuple[int, ...],
     x_train,
     y_train,
-    min_run_time: float,
+    timing: Timing,
     num_samples: int = NUM_SAMPLES,
     num_check_samples: int = 20_000,
 ) -> dict:
@@ -116,29 +140,41 @@ def bench_bbb(
             )(z)["obs"].reshape(-1, ACTION_DIM)
         ).mean(0)
     ours = policy.predict(obs, num_samples=num_check_samples, seed=0).mean[0]
-    times = {
-        "pyro_predictive_parallel": median_seconds(pyro_parallel, min_run_time),
-        "pyro_predictive_serial": median_seconds(pyro_serial, min_run_time),
-        "controller": median_seconds(lambda: controller(obs), min_run_time),
-        "bare_baddbmm": median_seconds(lambda: bare(obs), min_run_time),
-        "predict_fresh_draws": median_seconds(
-            lambda: policy.predict(obs, num_samples=num_samples), min_run_time
-        ),
-        "controller_batch16": median_seconds(lambda: controller(batch), min_run_time),
-    }
+    times = timing.run(
+        {
+            "pyro_predictive_parallel": pyro_parallel,
+            "pyro_predictive_serial": pyro_serial,
+            "controller": lambda: controller(obs),
+            "bare_baddbmm": lambda: bare(obs),
+            "predict_fresh_draws": lambda: policy.predict(obs, num_samples=num_samples),
+            "controller_batch16": lambda: controller(batch),
+        }
+    )
+    row = timed_row(
+        times,
+        {
+            "speedup_vs_predictive_parallel": ("pyro_predictive_parallel", "controller"),
+            "speedup_vs_predictive_serial": ("pyro_predictive_serial", "controller"),
+            "controller_over_bare": ("controller", "bare_baddbmm"),
+            "predict_fresh_draws_over_controller": ("predict_fresh_draws", "controller"),
+            "batch16_over_controller": ("controller_batch16", "controller"),
+        },
+    )
     return {
         "family": "bbb",
         "hidden_sizes": list(hidden),
         "num_samples": num_samples,
-        "seconds": times,
-        "speedup_vs_predictive_parallel": times["pyro_predictive_parallel"] / times["controller"],
-        "controller_over_bare": times["controller"] / times["bare_baddbmm"],
+        **row,
+        "speedup_vs_predictive_parallel": row["ratios"]["speedup_vs_predictive_parallel"][
+            "of_medians"
+        ],
+        "controller_over_bare": row["ratios"]["controller_over_bare"]["of_medians"],
         "max_abs_mean_difference_vs_pyro": float((pyro_mean - ours).abs().max()),
     }
 
 
 def bench_mc_dropout(
-    hidden: tuple[int, ...], x_train, y_train, min_run_time: float, num_samples: int = NUM_SAMPLES
+    hidden: tuple[int, ...], x_train, y_train, timing: Timing, num_samples: int = NUM_SAMPLES
 ) -> dict:
     policy = MCDropoutPolicy(
         input_dim=INPUT_DIM, action_dim=ACTION_DIM, config=MCDropoutConfig(hidden_sizes=hidden)
@@ -170,20 +206,20 @@ def bench_mc_dropout(
             f = torch.stack([denormalize.inverse(net(z)) for _ in range(num_samples)])
             return f.mean(0), f.std(0, correction=0)
 
-    times = {
-        "python_loop_over_masks": median_seconds(python_loop, min_run_time),
-        "controller": median_seconds(lambda: controller(obs), min_run_time),
-    }
+    times = timing.run(
+        {"python_loop_over_masks": python_loop, "controller": lambda: controller(obs)}
+    )
+    row = timed_row(times, {"speedup_vs_python_loop": ("python_loop_over_masks", "controller")})
     return {
         "family": "mc_dropout",
         "hidden_sizes": list(hidden),
         "num_samples": num_samples,
-        "seconds": times,
-        "speedup_vs_python_loop": times["python_loop_over_masks"] / times["controller"],
+        **row,
+        "speedup_vs_python_loop": row["ratios"]["speedup_vs_python_loop"]["of_medians"],
     }
 
 
-def bench_thakur(x_train, y_train, min_run_time: float) -> dict:
+def bench_thakur(x_train, y_train, timing: Timing) -> dict:
     policy = Thakur2019Policy(input_dim=INPUT_DIM, action_dim=ACTION_DIM)
     fit(policy, x_train[:2000], y_train[:2000], config=SVIConfig.thakur2019(num_epochs=1))
     obs = x_train[:1]
@@ -195,17 +231,22 @@ def bench_thakur(x_train, y_train, min_run_time: float) -> dict:
         with torch.no_grad():
             return parallel(z)["obs"]
 
-    times = {
-        "pyro_predictive_one_pass_of_25_members": median_seconds(pyro_one_pass, min_run_time),
-        "controller": median_seconds(lambda: controller(obs), min_run_time),
-        "bare_baddbmm": median_seconds(lambda: bare_chain(controller)(obs), min_run_time),
-    }
-    return {
-        "family": "thakur2019",
-        "hidden_sizes": [90, 30, 10],
-        "num_samples": 25,
-        "seconds": times,
-    }
+    bare = bare_chain(controller)
+    times = timing.run(
+        {
+            "pyro_predictive_one_pass_of_25_members": pyro_one_pass,
+            "controller": lambda: controller(obs),
+            "bare_baddbmm": lambda: bare(obs),
+        }
+    )
+    row = timed_row(
+        times,
+        {
+            "speedup_vs_pyro_one_pass": ("pyro_predictive_one_pass_of_25_members", "controller"),
+            "controller_over_bare": ("controller", "bare_baddbmm"),
+        },
+    )
+    return {"family": "thakur2019", "hidden_sizes": [90, 30, 10], "num_samples": 25, **row}
 
 
 def bench_svi(x_train, y_train, num_steps: int = 100) -> list[dict]:
@@ -240,18 +281,21 @@ def bench_svi(x_train, y_train, num_steps: int = 100) -> list[dict]:
 
 
 def format_table(results: dict) -> str:
-    lines = [f"threads: {results['machine']['torch_threads']}, torch {results['machine']['torch']}"]
+    timing = results["timing"]
+    lines = [
+        f"threads: {results['machine']['torch_threads']}, torch {results['machine']['torch']}; "
+        f"medians over {timing['rounds']} rotating rounds of ~{1e3 * timing['block_seconds']:.0f}"
+        " ms blocks; ratios: of the medians (median of the per-round ratios)"
+    ]
     for row in results["predictive"]:
         label = f"{row['family']} hidden={row['hidden_sizes']} S={row['num_samples']}"
         for name, seconds in row["seconds"].items():
             lines.append(f"{label:<34} {name:<40} {seconds * 1e3:10.4f} ms")
-        for key in (
-            "speedup_vs_predictive_parallel",
-            "controller_over_bare",
-            "speedup_vs_python_loop",
-        ):
-            if key in row:
-                lines.append(f"{label:<34} {key:<40} {row[key]:10.2f} x")
+        for key, ratio in row["ratios"].items():
+            lines.append(
+                f"{label:<34} {key:<40} {ratio['of_medians']:10.2f} x "
+                f"({ratio['median_of_rounds']:.2f})"
+            )
     for row in results.get("svi", []):
         label = f"SVI {row['family']} hidden={row['hidden_sizes']}"
         lines.append(
@@ -263,7 +307,8 @@ def format_table(results: dict) -> str:
 
 def run_predictive_benchmark(
     *,
-    min_run_time: float = 1.0,
+    rounds: int = 20,
+    block_seconds: float = 0.03,
     hidden_sizes: Sequence[tuple[int, ...]] = ((90, 30, 10), (100, 100)),
     num_samples: int = NUM_SAMPLES,
     num_rows: int = 20_000,
@@ -274,7 +319,8 @@ def run_predictive_benchmark(
     """The benchmark as a function; the defaults are the script's run.
 
     Args:
-        min_run_time: seconds per measurement.
+        rounds: rotating rounds per case (every variant timed once per round).
+        block_seconds: target wall time of one block of calls.
         hidden_sizes: BBB / MC-dropout architectures to measure.
         num_samples: posterior draws `S` of the BBB and MC-dropout paths.
         num_rows: synthetic windows (the SVI part trains on all of them).
@@ -282,12 +328,15 @@ def run_predictive_benchmark(
         include_thakur: also the thakur2019 ensemble's controller.
         include_svi: also SVI steps per second.
     """
+    timing = Timing(rounds=rounds, block_seconds=block_seconds)
     torch.set_num_threads(1)
     torch.manual_seed(0)
     pyro.set_rng_seed(0)
     x_train, y_train = make_windows(num_rows)
     start = time.time()
     results: dict = {
+        "benchmark": "bench_predictive",
+        "date_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": {
             "platform": platform.platform(),
             "processor": platform.processor() or platform.machine(),
@@ -298,18 +347,19 @@ def run_predictive_benchmark(
             "torch_threads": torch.get_num_threads(),
             "dtype": str(torch.get_default_dtype()),
         },
+        "timing": {"rounds": rounds, "block_seconds": block_seconds},
         "predictive": [],
     }
     for hidden in hidden_sizes:
         results["predictive"].append(
-            bench_bbb(hidden, x_train, y_train, min_run_time, num_samples, num_check_samples)
+            bench_bbb(hidden, x_train, y_train, timing, num_samples, num_check_samples)
         )
     for hidden in hidden_sizes:
         results["predictive"].append(
-            bench_mc_dropout(hidden, x_train, y_train, min_run_time, num_samples)
+            bench_mc_dropout(hidden, x_train, y_train, timing, num_samples)
         )
     if include_thakur:
-        results["predictive"].append(bench_thakur(x_train, y_train, min_run_time))
+        results["predictive"].append(bench_thakur(x_train, y_train, timing))
     if include_svi:
         results["svi"] = bench_svi(x_train, y_train)
     results["machine"]["load_average_at_end"] = list(os.getloadavg())
@@ -320,16 +370,20 @@ def run_predictive_benchmark(
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results/predictive.json"))
-    parser.add_argument("--min-run-time", type=float, default=1.0, help="seconds per measurement")
+    parser.add_argument("--rounds", type=int, default=20, help="rotating rounds per case")
+    parser.add_argument(
+        "--block-seconds", type=float, default=0.03, help="target seconds of one block of calls"
+    )
     parser.add_argument("--skip-svi", action="store_true", help="skip the SVI steps/s part")
     args = parser.parse_args(argv)
     results = run_predictive_benchmark(
-        min_run_time=args.min_run_time, include_svi=not args.skip_svi
+        rounds=args.rounds, block_seconds=args.block_seconds, include_svi=not args.skip_svi
     )
+    results["command"] = command_line("python -m benchmarks.bench_predictive", argv)
     print(format_table(results))
     args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(results, indent=2))
-    print(f"wrote {args.output}")
+    args.output.write_text(json.dumps(results, indent=2, allow_nan=False) + "\n")
+    print(f"wrote {args.output} ({results['wall_time_s']:.0f} s)")
     return results
 
 

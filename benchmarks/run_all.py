@@ -21,8 +21,8 @@ measure):
 * ``gp``: :func:`benchmarks.bench_gp.run_gp_benchmark` (exact and sparse GP fits, the GP and
   ensemble controllers);
 * ``low_dim_envs``: ``benchmarks.bench_low_dim_envs.main``;
-* ``mujoco_steps``: ``benchmarks.bench_mujoco_steps.main`` (a colleague's script, called as is:
-  its figures are the best of its repeats, not medians);
+* ``mujoco_steps``: ``benchmarks.bench_mujoco_steps.main`` (env steps/s with the committed
+  expert, medians over rotating rounds);
 * ``end_to_end``: wall time of the main job (``python -m studies.quickstart``, what ``make run``
   runs) and of every study profile found by :func:`discover_study_jobs`.
 
@@ -78,8 +78,10 @@ MAIN_JOB_ARGV = ("-m", "studies.quickstart")
 class PredictiveSectionConfig:
     """Arguments of :func:`benchmarks.bench_predictive.run_predictive_benchmark`."""
 
-    min_run_time: float = 1.0
-    """Seconds per measurement."""
+    rounds: int = 20
+    """Rotating rounds per case (every variant timed once per round; medians over rounds)."""
+    block_seconds: float = 0.03
+    """Target wall time of one block of calls."""
     hidden_sizes: tuple[tuple[int, ...], ...] = ((90, 30, 10), (100, 100))
     """BBB / MC-dropout architectures."""
     num_samples: int = 100
@@ -164,8 +166,10 @@ class BenchmarkSuiteConfig:
                 predictive=PredictiveSectionConfig(),
                 rollouts=RolloutBenchmarkConfig(),
                 training=TrainingSectionConfig(),
-                # bench_gp's own full run takes ~20 minutes; the same sizes with fewer repeats,
-                # whole fits only at n = 500 and 60 sparse steps keep this section near 8.
+                # bench_gp's own full run takes ~25 minutes; the same sizes with fewer repeats,
+                # whole fits only at n = 500 and 60 sparse steps keep this section near 12
+                # (of which ~7 are the 3 alternating Cholesky/CG steps and 3 GPyTorch predicts
+                # at n = 5,000: large_n_repeats, not cut, as the README quotes those ratios).
                 gp=GPBenchmarkConfig(
                     converge_max_n=500,
                     sparse_steps=60,
@@ -173,7 +177,17 @@ class BenchmarkSuiteConfig:
                     controller_repeats=5,
                 ),
                 low_dim_envs_argv=(),
-                mujoco_steps_argv=("--domains", "HalfCheetah", "--steps", "1000", "--batch", "10"),
+                mujoco_steps_argv=(
+                    "--domains",
+                    "HalfCheetah",
+                    "Swimmer",
+                    "--steps",
+                    "1000",
+                    "--batch",
+                    "10",
+                    "--rounds",
+                    "5",
+                ),
                 end_to_end=EndToEndSectionConfig(),
                 sections=chosen,
             )
@@ -181,7 +195,8 @@ class BenchmarkSuiteConfig:
             return cls(
                 mode=mode,
                 predictive=PredictiveSectionConfig(
-                    min_run_time=0.2,
+                    rounds=7,
+                    block_seconds=0.02,
                     hidden_sizes=((90, 30, 10),),
                     num_rows=2000,
                     include_thakur=False,
@@ -212,8 +227,8 @@ class BenchmarkSuiteConfig:
                     "200",
                     "--batch",
                     "10",
-                    "--repeats",
-                    "1",
+                    "--rounds",
+                    "3",
                 ),
                 end_to_end=EndToEndSectionConfig(profiles=("smoke",), repeats=1),
                 sections=chosen,
@@ -221,7 +236,8 @@ class BenchmarkSuiteConfig:
         return cls(
             mode=mode,
             predictive=PredictiveSectionConfig(
-                min_run_time=0.005,
+                rounds=2,
+                block_seconds=0.002,
                 hidden_sizes=((16,),),
                 num_samples=4,
                 num_rows=300,
@@ -261,7 +277,7 @@ class BenchmarkSuiteConfig:
                 "5",
                 "--batch",
                 "2",
-                "--repeats",
+                "--rounds",
                 "1",
             ),
             end_to_end=EndToEndSectionConfig(
@@ -519,6 +535,19 @@ def _ms(seconds: float) -> float:
     return 1e3 * seconds
 
 
+def _rounds_extra(row: dict[str, Any], key: str) -> dict[str, Any]:
+    """The per-round view of a rotating-rounds ratio (absent from results of older versions)."""
+    ratio = row.get("ratios", {}).get(key)
+    if ratio is None:
+        return {}
+    return {
+        "rounds": row["timing"]["rounds"],
+        "ratio_median_of_rounds": ratio["median_of_rounds"],
+        "ratio_min_of_rounds": ratio["min_of_rounds"],
+        "ratio_max_of_rounds": ratio["max_of_rounds"],
+    }
+
+
 def collect_predictive_rows(result: dict[str, Any]) -> list[SummaryRow]:
     rows = []
     for row in result["predictive"]:
@@ -527,9 +556,17 @@ def collect_predictive_rows(result: dict[str, Any]) -> list[SummaryRow]:
         if row["family"] == "bbb":
             fast = s["controller"]
             label = f"BBB fast path, 1 obs ({arch})"
-            for key, name in (
-                ("pyro_predictive_parallel", "Predictive(parallel=True)"),
-                ("pyro_predictive_serial", "Predictive(parallel=False)"),
+            for key, name, ratio_key in (
+                (
+                    "pyro_predictive_parallel",
+                    "Predictive(parallel=True)",
+                    "speedup_vs_predictive_parallel",
+                ),
+                (
+                    "pyro_predictive_serial",
+                    "Predictive(parallel=False)",
+                    "speedup_vs_predictive_serial",
+                ),
             ):
                 parallel = key.endswith("parallel")
                 ratio = s[key] / fast
@@ -544,6 +581,7 @@ def collect_predictive_rows(result: dict[str, Any]) -> list[SummaryRow]:
                         "x faster",
                         ">= 50x faster" if parallel else "",
                         (ratio >= 50) if parallel else None,
+                        extra=_rounds_extra(row, ratio_key),
                     )
                 )
             ratio = fast / s["bare_baddbmm"]
@@ -558,6 +596,7 @@ def collect_predictive_rows(result: dict[str, Any]) -> list[SummaryRow]:
                     "x the time",
                     "within 3x",
                     ratio <= 3,
+                    extra=_rounds_extra(row, "controller_over_bare"),
                 )
             )
             rows.append(
@@ -580,6 +619,7 @@ def collect_predictive_rows(result: dict[str, Any]) -> list[SummaryRow]:
                     f"fast path {_ms(fast):.3f} ms",
                     s["predict_fresh_draws"] / fast,
                     "x the time",
+                    extra=_rounds_extra(row, "predict_fresh_draws_over_controller"),
                 )
             )
         elif row["family"] == "mc_dropout":
@@ -592,6 +632,7 @@ def collect_predictive_rows(result: dict[str, Any]) -> list[SummaryRow]:
                     f"Python loop over masks {_ms(s['python_loop_over_masks']):.2f} ms",
                     s["python_loop_over_masks"] / s["controller"],
                     "x faster",
+                    extra=_rounds_extra(row, "speedup_vs_python_loop"),
                 )
             )
         elif row["family"] == "thakur2019":
@@ -605,6 +646,7 @@ def collect_predictive_rows(result: dict[str, Any]) -> list[SummaryRow]:
                     f"Pyro Predictive, one pass {_ms(s[key]):.2f} ms",
                     s[key] / s["controller"],
                     "x faster",
+                    extra=_rounds_extra(row, "speedup_vs_pyro_one_pass"),
                 )
             )
     return rows
@@ -615,6 +657,8 @@ def collect_gp_controller_rows(result: dict[str, Any]) -> list[SummaryRow]:
     for row in result["controllers"]:
         if row["family"] == "exact_gp":
             label = f"exact GP controller, n={row['n']:,}, 1 obs"
+            if row.get("predict_repeats") == 1:
+                label += " (single run)"
         elif row["family"] == "sparse_gp":
             label = f"sparse GP controller, M={row['num_inducing']}, 1 obs"
         else:
@@ -628,7 +672,16 @@ def collect_gp_controller_rows(result: dict[str, Any]) -> list[SummaryRow]:
                 f"policy.predict {_ms(row['predict_1_s']):.2f} ms",
                 row["predict_1_s"] / row["call_1_s"],
                 "x faster",
-                extra={"call_16_ms": _ms(row["call_16_s"]), "setup_s": row["setup_s"]},
+                extra={
+                    "call_16_ms": _ms(row["call_16_s"]),
+                    "setup_s": row["setup_s"],
+                    "predict_repeats": row.get("predict_repeats"),
+                    **(
+                        {"ratio_median_of_rounds": row["predict_over_call_1"]["median_of_rounds"]}
+                        if "predict_over_call_1" in row
+                        else {}
+                    ),
+                },
             )
         )
     return rows
@@ -728,18 +781,23 @@ def collect_gp_fit_rows(result: dict[str, Any]) -> list[SummaryRow]:
     for row in by_n:
         label = (
             f"exact GP marginal-likelihood step, n={row['n']:,}, D={row['input_dim']} "
-            f"({row['solver_used']})"
+            f"({row['solver_used']}" + (", single run)" if row.get("step_repeats") == 1 else ")")
         )
+        extra: dict[str, Any] = {"step_repeats": row.get("step_repeats")}
         if row["solver"] == "cg" and row["n"] in cholesky:
             base = cholesky[row["n"]]
             compared = f"Cholesky at the same n {base['step_s']:.3f} s"
             ratio, meaning = base["step_s"] / row["step_s"], "x faster"
+            if "cholesky_over_cg" in row:  # alternating runs (absent from older results)
+                extra["ratio_median_of_rounds"] = row["cholesky_over_cg"]["median_of_rounds"]
         elif smallest is not None and row is not smallest:
             compared = f"n={smallest['n']:,} {smallest['step_s']:.3f} s"
             ratio, meaning = row["step_s"] / smallest["step_s"], "x the time"
         else:
             compared, ratio, meaning = "", None, ""
-        rows.append(SummaryRow("training", label, row["step_s"], "s", compared, ratio, meaning))
+        rows.append(
+            SummaryRow("training", label, row["step_s"], "s", compared, ratio, meaning, extra=extra)
+        )
     sweeps = [(row, "n sweep") for row in by_n]
     sweeps += [(row, "D sweep") for row in result["exact_gp_vs_dim"]]
     for row, sweep in sweeps:
@@ -841,6 +899,13 @@ def collect_low_dim_rows(result: dict[str, Any]) -> list[SummaryRow]:
 def collect_mujoco_rows(result: dict[str, Any]) -> list[SummaryRow]:
     rows = []
     by = {(r["domain"], r["variant"]): r for r in result["results"]}
+    # Results of older versions hold the best of `repeats` sequential runs, not rounds.
+    if "rounds" in result:
+        statistic = (
+            "single run" if result["rounds"] == 1 else f"median of {result['rounds']} rounds"
+        )
+    else:
+        statistic = f"best of {result['repeats']}"
     for domain in dict.fromkeys(r["domain"] for r in result["results"]):
         single = by.get((domain, "gym.make single"))
         for (d, variant), row in by.items():
@@ -848,11 +913,19 @@ def collect_mujoco_rows(result: dict[str, Any]) -> list[SummaryRow]:
                 continue
             if variant == "batched B=1":
                 continue
+            per_round = row.get("rate_over_gym_single")
+            extra = (
+                {
+                    "rounds": result["rounds"],
+                    "ratio_median_of_rounds": per_round["median_of_rounds"],
+                }
+                if per_round is not None and single
+                else {}
+            )
             rows.append(
                 SummaryRow(
                     "envs",
-                    f"{domain} env steps/s with the expert, {variant} (best of "
-                    f"{result['repeats']})",
+                    f"{domain} env steps/s with the expert, {variant} ({statistic})",
                     row["env_steps_per_second"],
                     "steps/s",
                     f"gym.make single {single['env_steps_per_second']:.0f} steps/s"
@@ -862,6 +935,7 @@ def collect_mujoco_rows(result: dict[str, Any]) -> list[SummaryRow]:
                     if single
                     else None,
                     "x the rate" if single else "",
+                    extra=extra,
                 )
             )
     return rows
@@ -924,6 +998,8 @@ def format_summary_table(rows: Sequence[SummaryRow]) -> str:
             section = row.section
             lines.append(f"| **{section}** | | | | |")
         ratio = "" if row.ratio is None else f"{row.ratio:,.2f} {row.ratio_meaning}"
+        if row.ratio is not None and "ratio_median_of_rounds" in row.extra:
+            ratio += f" (per-round median {row.extra['ratio_median_of_rounds']:,.2f})"
         target = row.target
         if row.meets_target is not None:
             target += " (met)" if row.meets_target else " (MISSED)"

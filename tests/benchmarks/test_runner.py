@@ -64,6 +64,14 @@ def test_smoke_run_writes_every_section_and_a_table(tmp_path, capsys):
             assert f["value"] > 0, f
         assert f["ratio"] is None or math.isfinite(f["ratio"]), f
         assert (f["ratio"] is None) == (f["ratio_meaning"] == ""), f
+    # Side by side in rotating rounds: the predictive ratios also as medians of per-round ratios.
+    predictive = summary["sections"]["predictive"]["result"]["predictive"]
+    for row in predictive:
+        assert row["timing"]["rounds"] == len(
+            next(iter(row["timing"]["seconds_per_round"].values()))
+        )
+        assert all({"of_medians", "median_of_rounds"} <= set(r) for r in row["ratios"].values())
+    assert summary["sections"]["mujoco_steps"]["result"]["rounds"] >= 1
     with_target = [f for f in figures if f["target"]]
     assert len(with_target) == 3  # >= 50x Predictive(parallel=True), 3x the matmul, HalfCheetah
     assert all(isinstance(f["meets_target"], bool) for f in with_target)
