@@ -21,7 +21,8 @@ Run:
     nice -n 10 .venv/bin/python -m benchmarks.bench_low_dim_envs --quick    # a few seconds
     .venv/bin/python -m benchmarks.bench_low_dim_envs --smoke    # tiny sizes (the runner's test)
 
-It prints a table and writes JSON (``benchmarks/results/low_dim_envs.json`` by default).
+It prints a table and writes JSON with its command (``benchmarks/results/low_dim_envs.json`` by
+default).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401  (registers the domains)
+from benchmarks.timing import command_line
 from envs.furuta import FurutaDomain, compute_pendulum_angles, compute_swing_up_success
 from envs.rollouts import ExpertPolicy, rollout
 from envs.sliding_block import (
@@ -251,6 +253,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     step_number = 50 if args.smoke else 500 if args.quick else 3000
     report = {
+        "command": command_line("python -m benchmarks.bench_low_dim_envs", argv),
         "when": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": {
             "platform": platform.platform(),
