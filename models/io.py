@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, ClassVar, Protocol, TypeVar, runtime_checkable
 
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import Tensor
 
@@ -157,7 +158,15 @@ def save_policy(policy: SavablePolicy, directory: str | os.PathLike) -> Path:
 
 
 def load_policy(directory: str | os.PathLike) -> SavablePolicy:
-    """Load a policy saved by :func:`save_policy`; nothing is unpickled."""
+    """Load a policy saved by :func:`save_policy`; nothing is unpickled.
+
+    Raises:
+        ValueError: ``directory`` is not a saved policy, or a file in it is damaged: the JSON is
+            invalid, not an object, of another format version, of an unknown kind or without a
+            valid ``"config"``; the weights are not a readable safetensors file, or their names,
+            shapes or dtypes do not match the policy the config describes. The message names
+            the file and what is wrong.
+    """
     directory = Path(directory)
     config_path, weights_path = directory / _CONFIG_FILE, directory / _WEIGHTS_FILE
     if not config_path.is_file() or not weights_path.is_file():
@@ -166,18 +175,50 @@ def load_policy(directory: str | os.PathLike) -> SavablePolicy:
             f"{_WEIGHTS_FILE})"
         )
     try:
-        meta = json.loads(config_path.read_text())
-    except json.JSONDecodeError as err:
+        meta = json.loads(config_path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ValueError(f"load_policy: {config_path} is not valid JSON ({err})") from err
+    if not isinstance(meta, dict):
+        raise ValueError(
+            f"load_policy: {config_path} must hold a JSON object, got {type(meta).__name__}"
+        )
     if meta.get("format_version") != _FORMAT_VERSION:
         raise ValueError(
             f"load_policy: unsupported format version {meta.get('format_version')!r} in "
             f"{config_path}"
         )
     kind = meta.get("kind")
-    if kind not in POLICY_KINDS:
+    if not isinstance(kind, str) or kind not in POLICY_KINDS:
         known = ", ".join(sorted(POLICY_KINDS)) or "none registered"
-        raise ValueError(f"load_policy: unknown policy kind {kind!r} (known: {known})")
-    policy = POLICY_KINDS[kind].from_config_dict(meta["config"])
-    policy.load_state_dict(load_file(str(weights_path)), strict=True)
+        raise ValueError(
+            f"load_policy: unknown policy kind {kind!r} in {config_path} (known: {known})"
+        )
+    if "config" not in meta:
+        raise ValueError(f"load_policy: {config_path} has no 'config' entry")
+    try:
+        policy = POLICY_KINDS[kind].from_config_dict(meta["config"])
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
+        raise ValueError(
+            f"load_policy: invalid {kind!r} config in {config_path} ({type(err).__name__}: {err})"
+        ) from err
+    try:
+        state = load_file(str(weights_path))
+    except (SafetensorError, OSError) as err:
+        raise ValueError(
+            f"load_policy: {weights_path} is not a readable safetensors file ({err})"
+        ) from err
+    expected = policy.state_dict()
+    for name, tensor in state.items():
+        if name in expected and tensor.dtype != expected[name].dtype:
+            raise ValueError(
+                f"load_policy: {weights_path} stores {name} as {tensor.dtype}, but the "
+                f"{kind!r} policy its config describes holds {expected[name].dtype}"
+            )
+    try:
+        policy.load_state_dict(state, strict=True)
+    except (RuntimeError, KeyError, ValueError) as err:
+        raise ValueError(
+            f"load_policy: {weights_path} does not match the {kind!r} policy its config "
+            f"describes ({err})"
+        ) from err
     return policy

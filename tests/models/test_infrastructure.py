@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import save_file
 from torch import nn
 
 from inference.fit import LossMonitor, NonFiniteLossError, fit
@@ -29,6 +31,7 @@ from models.validation import (
     preserved_modes,
     seeded,
 )
+from tests.models.policy_factories import POLICY_FACTORIES
 
 
 def test_standardizer_matches_population_statistics_and_inverts():
@@ -190,6 +193,115 @@ def test_load_policy_errors(tmp_path):
         load_policy(path)
     with pytest.raises(TypeError, match="not a registered policy kind"):
         save_policy(nn.Linear(2, 2), tmp_path / "q")
+
+
+def _edit_meta(path, edit):
+    meta = json.loads((path / "policy.json").read_text())
+    (path / "policy.json").write_text(json.dumps(edit(meta)))
+
+
+@pytest.mark.parametrize(
+    ("damage", "file", "message"),
+    [
+        (
+            lambda p: _edit_meta(p, lambda m: {k: v for k, v in m.items() if k != "config"}),
+            "policy.json",
+            "has no 'config' entry",
+        ),
+        (
+            lambda p: _edit_meta(p, lambda m: [m]),
+            "policy.json",
+            "must hold a JSON object, got list",
+        ),
+        (lambda p: _edit_meta(p, lambda m: "policy"), "policy.json", "JSON object, got str"),
+        (lambda p: (p / "policy.json").write_bytes(b"\xff\xfe{"), "policy.json", "not valid JSON"),
+        (
+            lambda p: _edit_meta(p, lambda m: {**m, "kind": ["test-linear"]}),
+            "policy.json",
+            r"unknown policy kind \['test-linear'\]",
+        ),
+        (
+            lambda p: _edit_meta(p, lambda m: {**m, "config": [2]}),
+            "policy.json",
+            r"invalid 'test-linear' config .*TypeError",
+        ),
+        (
+            lambda p: _edit_meta(p, lambda m: {**m, "config": {}}),
+            "policy.json",
+            r"invalid 'test-linear' config .*TypeError",
+        ),
+        (
+            lambda p: _edit_meta(p, lambda m: {**m, "config": {"width": 3}}),
+            "weights.safetensors",
+            r"does not match the 'test-linear' policy .*size mismatch for linear.weight",
+        ),
+        (
+            lambda p: (p / "weights.safetensors").write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{"),
+            "weights.safetensors",
+            "is not a readable safetensors file",
+        ),
+        (
+            lambda p: (p / "weights.safetensors").write_bytes(b""),
+            "weights.safetensors",
+            "is not a readable safetensors file",
+        ),
+        (
+            lambda p: save_file(
+                {"linear.weight": torch.zeros(1, 2)}, str(p / "weights.safetensors")
+            ),
+            "weights.safetensors",
+            r"does not match .*Missing key.*linear.bias",
+        ),
+        (
+            lambda p: save_file(
+                {
+                    "linear.weight": torch.zeros(1, 2, dtype=torch.float64),
+                    "linear.bias": torch.zeros(1),
+                },
+                str(p / "weights.safetensors"),
+            ),
+            "weights.safetensors",
+            r"stores linear.weight as torch.float64, but .* torch.float32",
+        ),
+    ],
+    ids=[
+        "no-config",
+        "list",
+        "string",
+        "not-utf8",
+        "kind-not-a-string",
+        "config-a-list",
+        "config-empty",
+        "shape-mismatch",
+        "corrupt-header",
+        "empty-weights",
+        "missing-key",
+        "dtype-mismatch",
+    ],
+)
+def test_load_policy_turns_damaged_files_into_value_errors_naming_the_file(
+    tmp_path, damage, file, message
+):
+    """Finding: a JSON without "config" (KeyError), one that is not an object
+    (AttributeError), a weights shape mismatch (RuntimeError) or corrupt weight bytes
+    (SafetensorError) escaped as raw errors; each is a ValueError naming the file and the fault."""
+    path = save_policy(_LinearPolicy(2), tmp_path / "p")
+    damage(path)
+    with pytest.raises(ValueError, match=rf"load_policy: .*{re.escape(str(path / file))}") as info:
+        load_policy(path)
+    assert re.search(message, str(info.value), re.DOTALL), str(info.value)
+
+
+def test_load_policy_reports_a_real_policy_config_without_a_field(tmp_path):
+    policy = POLICY_FACTORIES["exact_gp"].fitted(
+        input_dim=2, action_dim=1, dtype=torch.float64, seed=0
+    )
+    path = save_policy(policy, tmp_path / "gp")
+    meta = json.loads((path / "policy.json").read_text())
+    del meta["config"]["num_train_points"]
+    (path / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"invalid 'exact_gp' config in .*policy.json .*KeyError"):
+        load_policy(path)
 
 
 @dataclass(frozen=True, kw_only=True)
