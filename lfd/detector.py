@@ -22,9 +22,10 @@ its decisions bit for bit.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -38,6 +39,24 @@ __all__ = [
 ]
 
 OmegaRule = Literal["mean", "max"]
+
+
+def _check_int(owner: str, name: str, value: Any, *, minimum: int) -> None:
+    """Refuse anything but an integer >= ``minimum`` (bools, floats and strings included).
+
+    A wrong type is a TypeError, a value out of range a ValueError; both name the field.
+    """
+    message = f"{owner}: {name} must be an integer >= {minimum}, got {value!r}"
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{message} ({type(value).__name__})")
+    if value < minimum:
+        raise ValueError(message)
+
+
+def _check_number(owner: str, name: str, value: Any) -> None:
+    """Refuse anything but a real number (bools and strings included), naming the field."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{owner}: {name} must be a number, got {value!r} ({type(value).__name__})")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -55,15 +74,12 @@ class DetectorConfig:
     ``"max"`` (the original code)."""
 
     def __post_init__(self) -> None:
+        _check_number("DetectorConfig", "c", self.c)
         if not np.isfinite(self.c) or self.c <= 0:
             raise ValueError(f"DetectorConfig: c must be a positive finite number, got {self.c}")
-        if isinstance(self.m, bool) or not isinstance(self.m, int) or self.m < 1:
-            raise ValueError(f"DetectorConfig: m must be an integer >= 1, got {self.m!r}")
-        if isinstance(self.t_start, bool) or not isinstance(self.t_start, int) or self.t_start < 1:
-            raise ValueError(
-                f"DetectorConfig: t_start must be an integer >= 1, got {self.t_start!r}"
-            )
-        if self.omega_rule not in ("mean", "max"):
+        _check_int("DetectorConfig", "m", self.m, minimum=1)
+        _check_int("DetectorConfig", "t_start", self.t_start, minimum=1)
+        if not isinstance(self.omega_rule, str) or self.omega_rule not in ("mean", "max"):
             raise ValueError(
                 f"DetectorConfig: omega_rule must be 'mean' or 'max', got {self.omega_rule!r}"
             )
@@ -94,6 +110,26 @@ def compute_omega(context_uncertainties: Sequence[float], rule: OmegaRule) -> fl
     raise ValueError(f"compute_omega: rule must be 'mean' or 'max', got {rule!r}")
 
 
+def _as_omega_array(owner: str, omega: Any, size: int, per: str) -> np.ndarray:
+    """Omega as ``size`` float64 values, from a scalar or exactly ``size`` values."""
+    if isinstance(omega, bool | np.bool_):
+        raise TypeError(f"{owner}: omega must be a number or an array of numbers, got {omega!r}")
+    try:
+        array = np.asarray(omega, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(
+            f"{owner}: omega must be a number or an array of numbers, got {omega!r}"
+        ) from None
+    if array.ndim == 0:
+        return np.full(size, float(array))
+    if array.shape != (size,):
+        raise ValueError(
+            f"{owner}: omega must be a scalar or {size} values (one per {per}), got shape "
+            f"{array.shape}"
+        )
+    return array.copy()
+
+
 class UncertaintyDetector:
     """Online detector over ``num_episodes`` parallel episodes.
 
@@ -106,9 +142,12 @@ class UncertaintyDetector:
     def __init__(
         self, config: DetectorConfig, *, omega: float | np.ndarray, num_episodes: int = 1
     ) -> None:
-        if num_episodes < 1:
-            raise ValueError(f"UncertaintyDetector: num_episodes must be >= 1, got {num_episodes}")
-        omega = np.broadcast_to(np.asarray(omega, dtype=np.float64), (num_episodes,)).copy()
+        if not isinstance(config, DetectorConfig):
+            raise TypeError(
+                f"UncertaintyDetector: config must be a DetectorConfig, got {type(config).__name__}"
+            )
+        _check_int("UncertaintyDetector", "num_episodes", num_episodes, minimum=1)
+        omega = _as_omega_array("UncertaintyDetector", omega, num_episodes, "episode")
         if not np.isfinite(omega).all() or (omega < 0).any():
             raise ValueError(f"UncertaintyDetector: omega must be finite and >= 0, got {omega}")
         self.config = config
@@ -190,17 +229,40 @@ def replay_detector(
         A :class:`DetectorReplayResult`; ``fire_step`` is what the online detector would have
         reported for the same sigma values, exactly (the same code runs).
     """
-    traces = np.asarray(traces, dtype=np.float64)
+    try:
+        traces = np.asarray(traces, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError("replay_detector: traces must be a B x T array of numbers") from None
     if traces.ndim == 1:
         traces = traces[None]
     if traces.ndim != 2:
         raise ValueError(f"replay_detector: traces must be B x T, got shape {traces.shape}")
     num_episodes, num_steps = traces.shape
-    lengths = (
-        np.full(num_episodes, num_steps) if lengths is None else np.asarray(lengths, dtype=int)
-    )
-    if lengths.shape != (num_episodes,) or (lengths < 0).any() or (lengths > num_steps).any():
+    if num_episodes == 0:
+        raise ValueError(
+            f"replay_detector: traces must hold at least one trace, got shape {traces.shape}"
+        )
+    if lengths is None:
+        lengths = np.full(num_episodes, num_steps)
+    else:
+        given = lengths
+        lengths = np.asarray(given)
+        if lengths.shape != (num_episodes,):
+            raise ValueError(
+                f"replay_detector: lengths must be {num_episodes} values (one per trace), got "
+                f"shape {lengths.shape}"
+            )
+        # No astype(int): it would silently truncate 2.7 to 2. A list mixing bools and ints
+        # becomes an int array, so its items are checked too.
+        if (
+            lengths.dtype == bool
+            or not np.issubdtype(lengths.dtype, np.integer)
+            or any(isinstance(x, bool | np.bool_) for x in np.asarray(given, dtype=object))
+        ):
+            raise TypeError(f"replay_detector: lengths must be integers, got {given!r}")
+    if (lengths < 0).any() or (lengths > num_steps).any():
         raise ValueError(f"replay_detector: lengths must be B values in [0, {num_steps}]")
+    omega = _as_omega_array("replay_detector", omega, num_episodes, "trace")
     valid = np.arange(num_steps)[None, :] < lengths[:, None]
     if not np.isfinite(traces[valid]).all():
         raise ValueError("replay_detector: traces contain NaN or inf within their lengths")

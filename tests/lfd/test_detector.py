@@ -96,18 +96,18 @@ def test_replay_with_other_settings_changes_where_it_fires():
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "message"),
+    ("kwargs", "error", "message"),
     [
-        ({"c": 0.0}, "c must be"),
-        ({"c": float("inf")}, "c must be"),
-        ({"m": 0}, "m must be"),
-        ({"m": 2.5}, "m must be"),
-        ({"t_start": 0}, "t_start must be"),
-        ({"omega_rule": "median"}, "omega_rule"),
+        ({"c": 0.0}, ValueError, "c must be"),
+        ({"c": float("inf")}, ValueError, "c must be"),
+        ({"m": 0}, ValueError, "m must be"),
+        ({"m": 2.5}, TypeError, "m must be"),  # a wrong type is a TypeError
+        ({"t_start": 0}, ValueError, "t_start must be"),
+        ({"omega_rule": "median"}, ValueError, "omega_rule"),
     ],
 )
-def test_config_validation(kwargs, message):
-    with pytest.raises(ValueError, match=message):
+def test_config_validation(kwargs, error, message):
+    with pytest.raises(error, match=message):
         DetectorConfig(**kwargs)
 
 
