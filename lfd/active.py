@@ -194,7 +194,8 @@ class ActiveLearnerConfig:
     retrain: Literal["scratch", "warm"] = "scratch"
     """Retrain a fresh policy on all data (the original) or continue from the current one
     (``"warm"``: the fit config must offer ``warm_start``, as :class:`inference.svi.SVIConfig`
-    does; the first fit is always from scratch)."""
+    does). The first fit is always from scratch, and each request's ledger record says how its
+    fit started."""
     num_samples: int = 25
     """Posterior draws frozen into the controller used for acting."""
     uncertainty: UncertaintyKind = "epistemic"
@@ -668,7 +669,9 @@ class _LearnerRun:
         inputs, targets = dataset.inputs, dataset.targets
         fit_seed = derive_seed(self.seed, "fit", self.ledger.num_requests)
         fit_config = self.fit_config
-        if self.policy is None or config.retrain == "scratch":
+        # The first fit has no policy to continue from: it starts from scratch whatever the option.
+        from_scratch = self.policy is None or config.retrain == "scratch"
+        if from_scratch:
             self.policy = self.make_policy(inputs.shape[1], targets.shape[1])
         else:
             fit_config = replace(fit_config, warm_start=True)
@@ -697,7 +700,7 @@ class _LearnerRun:
                 fit_time_s=fit_time,
                 fit_seed=fit_seed,
                 demo_seed=demo_seed,
-                retrain=config.retrain,
+                retrain="scratch" if from_scratch else "warm",
                 omega_after=self.omega,
             )
         )

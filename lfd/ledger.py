@@ -50,7 +50,9 @@ class RequestRecord:
     fit_seed: int
     demo_seed: int
     retrain: str
-    """``"scratch"`` or ``"warm"``."""
+    """How this fit started: ``"scratch"`` (a fresh policy: always the first fit, and every fit
+    with ``retrain="scratch"``) or ``"warm"`` (continued from the current policy)."""
+
     omega_after: float
     """Omega recomputed after this retraining."""
 

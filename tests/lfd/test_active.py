@@ -30,7 +30,7 @@ from lfd.active import (
     summed_mean_reward,
 )
 from lfd.detector import DetectorConfig
-from lfd.ledger import replay_visits
+from lfd.ledger import VisitRecord, replay_visits
 from tests.lfd.distance_policy import DistancePolicy
 
 DOMAIN = get_domain("SlidingBlock")
@@ -123,6 +123,19 @@ def test_naive_learner_requests_every_context_in_order():
 def test_same_seed_gives_identical_ledgers_and_evaluations():
     gate = DetectorGate(detector=DETECTOR)
     first, second = run(gate), run(gate)
+    # The per-visit arrays (probe traces, the uncertainties behind Omega) are not columns: compare
+    # every array field of every record exactly.
+    array_fields = [
+        f.name for f in dataclasses.fields(VisitRecord) if f.type in ("np.ndarray", np.ndarray)
+    ]
+    assert {"omega_inputs", "trace"} <= set(array_fields)
+    for x, y in zip(first.ledger.visits, second.ledger.visits, strict=True):
+        for name in array_fields:
+            np.testing.assert_array_equal(
+                getattr(x, name), getattr(y, name), err_msg=name, strict=True
+            )
+    assert any(v.trace.size > 0 for v in first.ledger.visits)
+    assert any(v.omega_inputs.size > 0 for v in first.ledger.visits)
     for a, b in (
         (first.ledger.request_columns(), second.ledger.request_columns()),
         (first.ledger.visit_columns(), second.ledger.visit_columns()),
@@ -137,6 +150,11 @@ def test_same_seed_gives_identical_ledgers_and_evaluations():
         np.testing.assert_array_equal(x.uncertainty, y.uncertainty)
     other = run(gate, seed=1)
     assert not np.array_equal(other.evaluations[0][2].rewards, first.evaluations[0][2].rewards)
+    # The arrays compared above do depend on the seed.
+    assert not np.array_equal(other.ledger.visits[1].trace, first.ledger.visits[1].trace)
+    assert not np.array_equal(
+        other.ledger.visits[1].omega_inputs, first.ledger.visits[1].omega_inputs
+    )
 
 
 def test_replaying_the_recorded_traces_reproduces_the_decisions_exactly():
@@ -284,7 +302,8 @@ def test_warm_retraining_continues_the_same_policy(monkeypatch):
             config=replace(CONFIG, retrain=retrain, num_eval_episodes=0),
             seed=0,
         )
-        assert [r.retrain for r in result.ledger.requests] == [retrain, retrain]
+        # The first fit always starts from scratch and is recorded so.
+        assert [r.retrain for r in result.ledger.requests] == ["scratch", retrain]
         (first, cold, n1), (second, warm, n2) = calls
         assert not cold and n2 == 2 * n1
         assert warm == (retrain == "warm") and (first == second) == (retrain == "warm")
