@@ -106,6 +106,26 @@ class DetectorGate:
             )
         if self.max_requests_per_context < 1:
             raise ValueError("DetectorGate: max_requests_per_context must be >= 1")
+        if self.protocol == "thakur2019-code" and self.detector.omega_rule != "max":
+            raise ValueError(
+                "DetectorGate: protocol 'thakur2019-code' is the original code's protocol, whose "
+                "Omega is the max over the trained contexts; pass DetectorConfig(omega_rule='max') "
+                f"(got omega_rule={self.detector.omega_rule!r}), or build the gate with "
+                "DetectorGate.thakur2019_code(c=..., m=..., t_start=...)"
+            )
+
+    @classmethod
+    def thakur2019_code(cls, *, c: float = 1.5, m: int = 50, t_start: int = 1) -> DetectorGate:
+        """The original code's gate: one probe per context, no restart, Omega = max.
+
+        The defaults are :class:`~lfd.detector.DetectorConfig`'s (the original ``Detector``
+        class's c = 1.5, m = 50). The original's MuJoCo runs used ``t_start = 200`` of 1000-step
+        episodes and, for its proof of concept, c = 7 (HalfCheetah) or 20 (Swimmer) with m = 200.
+        """
+        return cls(
+            detector=DetectorConfig(c=c, m=m, t_start=t_start, omega_rule="max"),
+            protocol="thakur2019-code",
+        )
 
     @property
     def name(self) -> str:

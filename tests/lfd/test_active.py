@@ -66,7 +66,9 @@ def run(gate, *, sequence=SEQUENCE, config=CONFIG, seed=0, **kwargs):
 
 
 def test_active_learner_skips_the_similar_context_and_requests_the_different_one():
-    result = run(DetectorGate(detector=DETECTOR, protocol="thakur2019-code"))
+    # The original code's protocol with its max rule (only one context is trained before the
+    # probes here, so max and mean give the same Omega).
+    result = run(DetectorGate.thakur2019_code(c=DETECTOR.c, m=DETECTOR.m, t_start=DETECTOR.t_start))
     assert result.ledger.requested_positions() == [0, 2]
     assert [r.reason for r in result.ledger.requests] == ["first", "detector"]
     assert result.trained_contexts == [SEQUENCE[0].id, SEQUENCE[2].id]

@@ -65,7 +65,7 @@ def test_paper_protocol_restarts_in_the_first_context_too():
     replayed = replay_visits(result.ledger.visits, ALWAYS_FIRES)
     assert replayed == [(v.fired, v.fire_step) for v in result.ledger.visits]
     # The original code's protocol keeps its single unconditional training at position 0.
-    code = run(DetectorGate(detector=ALWAYS_FIRES, protocol="thakur2019-code"))
+    code = run(DetectorGate.thakur2019_code(c=1e-9, m=1, t_start=1))
     assert [(v.position, v.attempt) for v in code.ledger.visits] == [(0, 0), (1, 0), (2, 0)]
 
 
@@ -129,10 +129,10 @@ def test_a_position_without_a_request_reuses_the_last_evaluation():
 def test_replay_honours_the_omega_rule_it_is_given():
     """Finding: the issue asks to replay any (c, m, t_start, Omega rule) on a run's traces, but
     ``replay_visits`` took Omega as recorded and ignored ``config.omega_rule``, so replaying a
-    "mean" run with the "max" rule silently gave the "mean" answer. The run now keeps, per visit,
+    "max" run with the "mean" rule silently gave the "max" answer. The run now keeps, per visit,
     the trained contexts' mean uncertainties behind its Omega, and the replay recombines them with
     the rule it is given."""
-    detector = DetectorConfig(c=1.0, m=3, t_start=1, omega_rule="mean")
+    detector = DetectorConfig(c=1.0, m=3, t_start=1, omega_rule="max")
     sequence = [FAMILY.make_context(mass=m) for m in (60.0, 5.0, 30.0, 100.0)]
     result = run(DetectorGate(detector=detector, protocol="thakur2019-code"), sequence=sequence)
     visits = result.ledger.visits
@@ -141,12 +141,29 @@ def test_replay_honours_the_omega_rule_it_is_given():
     several = [v for v in visits if v.omega_inputs.size > 1]
     assert several, "the check needs a visit with two or more trained contexts behind its Omega"
     for v in visits:
-        assert v.omega == (float(v.omega_inputs.mean()) if v.omega_inputs.size else 0.0)
-    # The max rule raises Omega wherever the trained contexts differ, so it fires later or never.
-    strict = replay_visits(visits, replace(detector, omega_rule="max"))
-    by_max = [
-        replay_detector(v.trace, detector, omega=float(v.omega_inputs.max())).fire_step[0]
+        assert v.omega == (float(v.omega_inputs.max()) if v.omega_inputs.size else 0.0)
+    # The mean rule lowers Omega wherever the trained contexts differ, so it fires earlier.
+    lax = replay_visits(visits, replace(detector, omega_rule="mean"))
+    by_mean = [
+        replay_detector(v.trace, detector, omega=float(v.omega_inputs.mean())).fire_step[0]
         for v in several
     ]
-    assert [strict[v.visit_index][1] for v in several] == by_max
-    assert by_max != [v.fire_step for v in several]
+    assert [lax[v.visit_index][1] for v in several] == by_mean
+    assert by_mean != [v.fire_step for v in several]
+
+
+def test_the_original_codes_protocol_needs_the_max_rule():
+    """Finding: ``DetectorGate(protocol="thakur2019-code")`` with the default ``DetectorConfig``
+    (omega_rule "mean") silently ran the original's one-probe protocol with the paper's Omega,
+    though the original code's Omega is the max over the trained contexts. Such a gate is refused,
+    with the fix in the message, and ``DetectorGate.thakur2019_code`` builds the right one."""
+    with pytest.raises(ValueError, match=r"omega_rule='max'.*thakur2019_code"):
+        DetectorGate(detector=DetectorConfig(), protocol="thakur2019-code")
+    gate = DetectorGate.thakur2019_code()
+    assert gate == DetectorGate(
+        detector=DetectorConfig(omega_rule="max"), protocol="thakur2019-code"
+    )
+    custom = DetectorGate.thakur2019_code(c=2.0, m=3, t_start=4)
+    assert custom.detector == DetectorConfig(c=2.0, m=3, t_start=4, omega_rule="max")
+    # The paper protocol takes either rule.
+    assert DetectorGate(detector=DetectorConfig(omega_rule="max")).protocol == "paper"
