@@ -10,8 +10,9 @@ to the aggregate data set, retrains the policy and recomputes Omega. The gates:
   in the same context and keeps probing (up to ``max_requests_per_context``); protocol
   ``"thakur2019-code"`` (what the original code did) gives each context one probe and moves on.
 * :class:`AlwaysGate`: the naive learner, requesting on every context.
-* :class:`ScheduleGate`: requests at given positions (the random-request baseline with the budget
-  of an active run: :func:`random_request_positions`).
+* :class:`ScheduleGate`: requests at given positions, a position repeated to request there several
+  times (the random-request baseline with the budget of an active run:
+  :func:`matching_random_schedule`, :func:`random_request_positions`).
 * :class:`OracleGate`: requests exactly when the current policy's mean episode reward on the
   context falls below a stated fraction of the expert's on the same seeded episodes.
 
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 import time
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any, Literal
 
@@ -42,7 +43,12 @@ from envs.episodes import Episode
 from envs.rollouts import RolloutResult, rollout
 from envs.windows import WindowConfig, build_window_dataset
 from inference.fit import fit
-from lfd.detector import DetectorConfig, UncertaintyDetector, compute_omega
+from lfd.detector import (
+    DetectorConfig,
+    UncertaintyDetector,
+    _check_int,
+    compute_omega,
+)
 from lfd.ledger import Ledger, RequestRecord, VisitRecord
 from models.protocol import Controller, PredictivePolicy
 
@@ -57,6 +63,7 @@ __all__ = [
     "evaluate_policy",
     "evaluate_random_actions",
     "make_policy_fn",
+    "matching_random_schedule",
     "mean_reward_by_context",
     "random_request_positions",
     "run_learner",
@@ -64,6 +71,14 @@ __all__ = [
 ]
 
 UncertaintyKind = Literal["total", "epistemic"]
+
+
+def _check_seed(owner: str, seed: Any) -> None:
+    """Refuse a seed that is not a non-negative int (no int() truncation, no bools)."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise TypeError(f"{owner}: seed must be an int, got {seed!r}")
+    if seed < 0:
+        raise ValueError(f"{owner}: seed must be >= 0, got {seed}")
 
 
 def derive_seed(*parts: int | str) -> int:
@@ -143,10 +158,35 @@ class AlwaysGate:
 
 @dataclass(frozen=True, kw_only=True)
 class ScheduleGate:
-    """Request at the given sequence positions only (0 is always included)."""
+    """Request at the given sequence positions only.
+
+    ``positions`` must include 0 (the first context is always trained, by every learner; the
+    first request there is that one). A position listed ``k`` times gets ``k`` requests in a row,
+    as the paper protocol may make several at one position, so a random-request baseline can match
+    an active run's budget (:func:`matching_random_schedule`): ``positions=(0, 0, 2)`` requests
+    twice at position 0 and once at 2. The positions are kept sorted.
+    """
 
     positions: tuple[int, ...]
     label: str = "random_requests"
+
+    def __post_init__(self) -> None:
+        positions = self.positions
+        if isinstance(positions, str | bytes) or not isinstance(positions, Iterable):
+            raise TypeError(
+                f"ScheduleGate: positions must be a tuple of sequence positions, got {positions!r}"
+            )
+        positions = tuple(positions)
+        for p in positions:
+            _check_int("ScheduleGate", "positions", p, minimum=0)
+        if 0 not in positions:
+            raise ValueError(
+                "ScheduleGate: positions must include 0: the first context is always trained, so "
+                f"a schedule without 0 would make one request more than it lists; got {positions}"
+            )
+        if not isinstance(self.label, str):
+            raise TypeError(f"ScheduleGate: label must be a string, got {self.label!r}")
+        object.__setattr__(self, "positions", tuple(sorted(int(p) for p in positions)))
 
     @property
     def name(self) -> str:
@@ -182,19 +222,23 @@ Gate = DetectorGate | AlwaysGate | ScheduleGate | OracleGate
 def random_request_positions(
     num_requests: int, num_positions: int, *, seed: int
 ) -> tuple[int, ...]:
-    """Positions of a random-request baseline with a given budget.
+    """Sorted positions of a random-request baseline with a given budget (a :class:`ScheduleGate`).
 
-    The first position is always requested (as every learner must); the other
-    ``num_requests - 1`` are drawn uniformly without replacement from the rest.
+    The first position is always requested (as every learner must); up to ``num_positions - 1``
+    others are drawn uniformly without replacement from the rest. A budget beyond one request per
+    position (``num_requests > num_positions``, as a paper-protocol run that requested several
+    times at one position may have) requests every position once and draws the remaining
+    ``num_requests - num_positions`` uniformly with replacement from all positions, 0 included.
     """
-    if not 1 <= num_requests <= num_positions:
-        raise ValueError(
-            f"random_request_positions: need 1 <= num_requests <= {num_positions}, got "
-            f"{num_requests}"
-        )
+    _check_int("random_request_positions", "num_requests", num_requests, minimum=1)
+    _check_int("random_request_positions", "num_positions", num_positions, minimum=1)
+    _check_seed("random_request_positions", seed)
     rng = np.random.default_rng(seed)
-    rest = rng.choice(np.arange(1, num_positions), size=num_requests - 1, replace=False)
-    return (0, *sorted(int(p) for p in rest))
+    distinct = min(num_requests, num_positions)
+    # Drawn first and alone, so budgets within one request per position keep their old draws.
+    rest = rng.choice(np.arange(1, num_positions), size=distinct - 1, replace=False)
+    extra = rng.integers(0, num_positions, size=num_requests - distinct)
+    return tuple(sorted([0, *(int(p) for p in rest), *(int(p) for p in extra)]))
 
 
 # --------------------------------------------------------------------------------------------
@@ -312,6 +356,23 @@ class LearnerResult:
                 f"{len(self.sequence)}; evaluations are off when num_eval_episodes is 0)"
             )
         return found[-1]
+
+
+def matching_random_schedule(result: LearnerResult, *, seed: int) -> ScheduleGate:
+    """The random-request baseline with the budget of ``result``'s run.
+
+    A :class:`ScheduleGate` making as many requests as the run did (its first one at position 0,
+    the rest at random positions of the same sequence, see :func:`random_request_positions`), to
+    be run on the same sequence.
+    """
+    if not isinstance(result, LearnerResult):
+        raise TypeError(
+            f"matching_random_schedule: result must be a LearnerResult, got {type(result).__name__}"
+        )
+    positions = random_request_positions(
+        result.ledger.num_requests, len(result.sequence), seed=seed
+    )
+    return ScheduleGate(positions=positions)
 
 
 # --------------------------------------------------------------------------------------------
@@ -537,15 +598,16 @@ class _LearnerRun:
                 # Omega = 0 stands for a detector firing here, and Algorithm 1 restarts the
                 # episode in the same context after every retraining, the first one included.
                 self.probe_with_detector(position, context, attempt=1)
+            elif isinstance(gate, ScheduleGate):
+                # The first request is one of the schedule's requests at position 0.
+                self.visit_with_schedule(position, context, attempt=1)
         elif isinstance(gate, DetectorGate):
             self.probe_with_detector(position, context)
-        elif isinstance(gate, AlwaysGate | ScheduleGate):
-            requested = isinstance(gate, AlwaysGate) or position in gate.positions
-            self.record_visit(position, context, gate=gate.name, requested=requested)
-            if requested:
-                self.request(
-                    position, context, "naive" if isinstance(gate, AlwaysGate) else "random"
-                )
+        elif isinstance(gate, AlwaysGate):
+            self.record_visit(position, context, gate=gate.name, requested=True)
+            self.request(position, context, "naive")
+        elif isinstance(gate, ScheduleGate):
+            self.visit_with_schedule(position, context)
         else:
             self.visit_with_oracle(position, context)
 
@@ -632,6 +694,21 @@ class _LearnerRun:
             if gate.protocol == "thakur2019-code":
                 return
             attempt += 1
+
+    def visit_with_schedule(self, position: int, context: Context, attempt: int = 0) -> None:
+        """Make the schedule's requests at ``position`` (one visit record per request).
+
+        ``attempt`` counts the requests already made here (1 after the unconditional first
+        training). A position the schedule does not list gets one visit without a request.
+        """
+        gate = self.gate
+        assert isinstance(gate, ScheduleGate)
+        planned = gate.positions.count(position)
+        if attempt == 0 and planned == 0:
+            self.record_visit(position, context, gate=gate.name, requested=False)
+        for a in range(attempt, planned):
+            self.record_visit(position, context, gate=gate.name, requested=True, attempt=a)
+            self.request(position, context, "random")
 
     def visit_with_oracle(self, position: int, context: Context) -> None:
         """Request iff the policy's mean reward is below the bar set by the expert's."""

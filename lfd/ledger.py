@@ -61,16 +61,18 @@ class RequestRecord:
 class VisitRecord:
     """One visit of a sequence position: how the gate decided whether to request.
 
-    Every gate writes one record per position (the paper protocol one per attempt). Fields that a
-    gate does not use hold -1 / NaN: a probe's fields are filled by the detector gate, the
-    rewards by the detector gate (the probe) and the oracle (policy and expert means).
+    Every gate writes one record per position (the paper protocol one per attempt, a schedule one
+    per request). Fields that a gate does not use hold -1 / NaN: a probe's fields are filled by
+    the detector gate, the rewards by the detector gate (the probe) and the oracle (policy and
+    expert means).
     """
 
     visit_index: int
     position: int
     attempt: int
     """0 for the first visit of this position; >0 for restarts after a request (paper
-    protocol)."""
+    protocol) and for the further requests of a schedule that lists the position again."""
+
     context_id: str
     context_label: str | None
     gate: str

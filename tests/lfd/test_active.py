@@ -24,6 +24,7 @@ from lfd.active import (
     ScheduleGate,
     derive_seed,
     evaluate_random_actions,
+    matching_random_schedule,
     mean_reward_by_context,
     random_request_positions,
     run_learner,
@@ -188,7 +189,74 @@ def test_random_request_baseline_uses_the_given_budget():
     assert result.ledger.requested_positions() == list(positions)
     assert [r.reason for r in result.ledger.requests] == ["first", "random"]
     with pytest.raises(ValueError, match="num_requests"):
-        random_request_positions(4, 3, seed=0)
+        random_request_positions(0, 3, seed=0)
+
+
+def test_random_request_positions_keep_their_draws_within_one_request_per_position():
+    """Budgets up to one request per position draw exactly what they drew before repeats were
+    allowed (0, then the rest without replacement), so existing seeded baselines are unchanged."""
+    for seed in range(10):
+        for num_requests, num_positions in ((1, 1), (1, 4), (2, 3), (3, 3), (4, 10)):
+            rng = np.random.default_rng(seed)
+            rest = rng.choice(np.arange(1, num_positions), size=num_requests - 1, replace=False)
+            old = (0, *sorted(int(p) for p in rest))
+            assert random_request_positions(num_requests, num_positions, seed=seed) == old
+
+
+def test_random_request_positions_beyond_one_request_per_position_repeat_positions():
+    draws = {random_request_positions(7, 3, seed=s) for s in range(20)}
+    assert len(draws) > 3
+    for positions in draws:
+        # Every position once, the 4 extra drawn with replacement (0 included), sorted.
+        assert len(positions) == 7 and list(positions) == sorted(positions)
+        assert set(positions) == {0, 1, 2}
+    assert any(p.count(0) > 1 for p in draws)
+    assert random_request_positions(7, 3, seed=5) == random_request_positions(7, 3, seed=5)
+    assert random_request_positions(3, 1, seed=0) == (0, 0, 0)
+
+
+def test_schedule_gate_repeats_a_position_and_needs_position_0():
+    gate = ScheduleGate(positions=(2, 0, 0))
+    assert gate.positions == (0, 0, 2)
+    result = run(gate)
+    assert result.ledger.requested_positions() == [0, 0, 2]
+    assert [r.reason for r in result.ledger.requests] == ["first", "random", "random"]
+    # One visit per request (the second at position 0 is attempt 1), one for position 1.
+    visits = [(v.position, v.attempt, v.gate, v.requested) for v in result.ledger.visits]
+    assert visits == [
+        (0, 0, "first", True),
+        (0, 1, "random_requests", True),
+        (1, 0, "random_requests", False),
+        (2, 0, "random_requests", True),
+    ]
+    # The second request at position 0 adds the context's next demonstrations.
+    sizes = [r.dataset_size_after for r in result.ledger.requests]
+    assert sizes == [8 * 20, 16 * 20, 24 * 20]
+    assert len({r.demo_seed for r in result.ledger.requests}) == 3
+    assert [(p, n) for p, n, _ in result.evaluations] == [(0, 1), (0, 2), (1, 2), (2, 3)]
+    with pytest.raises(ValueError, match="must include 0"):
+        ScheduleGate(positions=(1, 2))
+    with pytest.raises(ValueError, match="must include 0"):
+        ScheduleGate(positions=())
+
+
+def test_matching_random_schedule_has_the_budget_of_the_run():
+    # The paper protocol with a detector that always fires: two requests at every position.
+    active = run(
+        DetectorGate(detector=DetectorConfig(c=1e-9, m=1, t_start=1), max_requests_per_context=2)
+    )
+    assert active.ledger.requested_positions() == [0, 0, 1, 1, 2, 2]
+    schedules = {matching_random_schedule(active, seed=s).positions for s in range(10)}
+    assert len(schedules) > 1
+    assert all(len(p) == 6 and set(p) == {0, 1, 2} for p in schedules)
+    gate = matching_random_schedule(active, seed=3)
+    assert gate.positions == random_request_positions(6, 3, seed=3)
+    baseline = run(gate)
+    assert baseline.ledger.num_requests == active.ledger.num_requests
+    assert baseline.ledger.requested_positions() == list(gate.positions)
+    # Within one request per position: the old without-replacement draw.
+    quiet = run(DetectorGate(detector=DetectorConfig(c=1e9, m=1, t_start=1)))
+    assert matching_random_schedule(quiet, seed=0).positions == (0,)
 
 
 def test_oracle_requests_when_the_policy_falls_short_of_the_expert():
