@@ -483,8 +483,14 @@ def run_learner(
         fit_config: the config passed to :func:`inference.fit.fit` at every retraining.
         config: the shared learner settings.
         seed: the run's seed; every demonstration, fit, probe and evaluation seed derives from it.
-        eval_contexts: contexts evaluated after every request and position (default: the
-            distinct contexts of ``sequence``).
+        eval_contexts: contexts evaluated after every request and position (default: all
+            listed contexts of the domain, ``domain.family.contexts()``, as issue 5 asks). Those
+            are 100 masses for the sliding block (1..100, 20-step episodes: cheap), 7 tip weights
+            for the Furuta pendulum (400 steps), and 20 contexts each for HalfCheetah and Swimmer
+            (1000 steps: at the ~3 HalfCheetah episodes/s measured with BBB in the loop, one
+            evaluation of 20 x ``num_eval_episodes`` episodes takes about 30 s at the default 5,
+            and a run makes one per position and per request). The original code validated on
+            the MuJoCo contexts 0..9 only (``domain.family.contexts()[:10]``).
 
     Returns:
         A :class:`LearnerResult` with the ledger, Omegas, evaluations and the final policy.
@@ -510,7 +516,9 @@ def run_learner(
             "run_learner: retrain='warm' needs a fit config with a warm_start field (e.g. "
             f"inference.svi.SVIConfig), got {type(fit_config).__name__}"
         )
-    eval_contexts = list(dict.fromkeys(sequence)) if eval_contexts is None else list(eval_contexts)
+    if eval_contexts is None:
+        eval_contexts = domain.family.contexts()
+    eval_contexts = list(eval_contexts)
     run = _LearnerRun(domain, gate, make_policy, fit_config, config, seed, eval_contexts)
     for position, context in enumerate(sequence):
         run.visit(position, context)

@@ -14,6 +14,7 @@ from envs.domains import get_domain
 from envs.windows import WindowConfig
 from lfd.active import (
     ActiveLearnerConfig,
+    AlwaysGate,
     DetectorGate,
     derive_seed,
     run_learner,
@@ -36,7 +37,7 @@ CONFIG = ActiveLearnerConfig(
 ALWAYS_FIRES = DetectorConfig(c=1e-9, m=1, t_start=1)
 
 
-def run(gate, *, sequence=SEQUENCE, config=CONFIG, seed=0):
+def run(gate, *, sequence=SEQUENCE, config=CONFIG, seed=0, **kwargs):
     return run_learner(
         DOMAIN,
         sequence,
@@ -45,6 +46,7 @@ def run(gate, *, sequence=SEQUENCE, config=CONFIG, seed=0):
         fit_config=None,
         config=config,
         seed=seed,
+        **kwargs,
     )
 
 
@@ -167,3 +169,20 @@ def test_the_original_codes_protocol_needs_the_max_rule():
     assert custom.detector == DetectorConfig(c=2.0, m=3, t_start=4, omega_rule="max")
     # The paper protocol takes either rule.
     assert DetectorGate(detector=DetectorConfig(omega_rule="max")).protocol == "paper"
+
+
+def test_default_evaluation_is_on_all_listed_contexts_of_the_domain():
+    """Finding: issue 5 asks for evaluation "on all contexts of the domain", but ``run_learner``
+    evaluated only the distinct contexts of the sequence unless told otherwise. The default is now
+    the domain's listed contexts (the sliding block's masses 1..100); ``eval_contexts=`` still
+    overrides it."""
+    config = replace(CONFIG, num_eval_episodes=1)
+    listed = [c.id for c in FAMILY.contexts()]
+    assert len(listed) == 100
+    result = run(AlwaysGate(), sequence=SEQUENCE[:2], config=config)
+    for _, _, evaluation in result.evaluations:
+        assert list(dict.fromkeys(evaluation.context_ids.tolist())) == listed
+    chosen = [FAMILY.make_context(mass=m) for m in (5.0, 100.0)]
+    result = run(AlwaysGate(), sequence=SEQUENCE[:2], config=config, eval_contexts=chosen)
+    ids = result.evaluations[-1][2].context_ids.tolist()
+    assert list(dict.fromkeys(ids)) == [c.id for c in chosen]
