@@ -47,6 +47,7 @@ from lfd.detector import (
     DetectorConfig,
     UncertaintyDetector,
     _check_int,
+    _check_number,
     compute_omega,
 )
 from lfd.ledger import Ledger, RequestRecord, VisitRecord
@@ -79,6 +80,27 @@ def _check_seed(owner: str, seed: Any) -> None:
         raise TypeError(f"{owner}: seed must be an int, got {seed!r}")
     if seed < 0:
         raise ValueError(f"{owner}: seed must be >= 0, got {seed}")
+
+
+def _check_contexts(owner: str, name: str, contexts: Any, domain: Domain) -> list[Context]:
+    """A non-empty list of the domain's :class:`Context` objects, or a clear error naming it."""
+    if isinstance(contexts, str | bytes | Context) or not isinstance(contexts, Iterable):
+        raise TypeError(
+            f"{owner}: {name} must be a sequence of Context objects, got {type(contexts).__name__}"
+        )
+    contexts = list(contexts)
+    if not contexts:
+        raise ValueError(f"{owner}: {name} is empty")
+    for i, c in enumerate(contexts):
+        if not isinstance(c, Context):
+            raise TypeError(
+                f"{owner}: {name} must hold Context objects (e.g. domain.family.make_context(...) "
+                f"or domain.family.contexts()); item {i} is {c!r} ({type(c).__name__})"
+            )
+    foreign = [c.id for c in contexts if c.domain != domain.family.domain]
+    if foreign:
+        raise ValueError(f"{owner}: contexts {foreign} do not belong to domain {domain.name}")
+    return contexts
 
 
 def derive_seed(*parts: int | str) -> int:
@@ -114,13 +136,19 @@ class DetectorGate:
     becomes confident on cannot loop forever."""
 
     def __post_init__(self) -> None:
-        if self.protocol not in ("paper", "thakur2019-code"):
+        if not isinstance(self.detector, DetectorConfig):
+            raise TypeError(
+                f"DetectorGate: detector must be a DetectorConfig, got "
+                f"{type(self.detector).__name__}"
+            )
+        if not isinstance(self.protocol, str) or self.protocol not in ("paper", "thakur2019-code"):
             raise ValueError(
                 f"DetectorGate: protocol must be 'paper' or 'thakur2019-code', got "
                 f"{self.protocol!r}"
             )
-        if self.max_requests_per_context < 1:
-            raise ValueError("DetectorGate: max_requests_per_context must be >= 1")
+        _check_int(
+            "DetectorGate", "max_requests_per_context", self.max_requests_per_context, minimum=1
+        )
         if self.protocol == "thakur2019-code" and self.detector.omega_rule != "max":
             raise ValueError(
                 "DetectorGate: protocol 'thakur2019-code' is the original code's protocol, whose "
@@ -206,10 +234,10 @@ class OracleGate:
     num_episodes: int = 3
 
     def __post_init__(self) -> None:
+        _check_number("OracleGate", "fraction", self.fraction)
         if not 0 < self.fraction <= 1:
             raise ValueError(f"OracleGate: fraction must be in (0, 1], got {self.fraction}")
-        if self.num_episodes < 1:
-            raise ValueError("OracleGate: num_episodes must be >= 1")
+        _check_int("OracleGate", "num_episodes", self.num_episodes, minimum=1)
 
     @property
     def name(self) -> str:
@@ -285,14 +313,13 @@ class ActiveLearnerConfig:
 
     def __post_init__(self) -> None:
         for name in ("num_demos_per_request", "omega_num_episodes", "num_samples"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"ActiveLearnerConfig: {name} must be an integer >= 1")
-        if self.num_eval_episodes < 0:
-            raise ValueError("ActiveLearnerConfig: num_eval_episodes must be >= 0")
-        if self.retrain not in ("scratch", "warm"):
+            _check_int("ActiveLearnerConfig", name, getattr(self, name), minimum=1)
+        _check_int("ActiveLearnerConfig", "num_eval_episodes", self.num_eval_episodes, minimum=0)
+        if self.horizon is not None:
+            _check_int("ActiveLearnerConfig", "horizon", self.horizon, minimum=1)
+        if not isinstance(self.retrain, str) or self.retrain not in ("scratch", "warm"):
             raise ValueError("ActiveLearnerConfig: retrain must be 'scratch' or 'warm'")
-        if self.uncertainty not in ("total", "epistemic"):
+        if not isinstance(self.uncertainty, str) or self.uncertainty not in ("total", "epistemic"):
             raise ValueError("ActiveLearnerConfig: uncertainty must be 'total' or 'epistemic'")
         noise = self.demo_action_noise
         if isinstance(noise, bool) or not isinstance(noise, int | float):
@@ -496,15 +523,18 @@ def run_learner(
         A :class:`LearnerResult` with the ledger, Omegas, evaluations and the final policy.
     """
     # Every demonstration, fit, probe and evaluation seed derives from this one.
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-        raise TypeError(f"run_learner: seed must be an int, got {seed!r}")
-    if seed < 0:
-        raise ValueError(f"run_learner: seed must be >= 0, got {seed}")
-    if not sequence:
-        raise ValueError("run_learner: the context sequence is empty")
-    foreign = [c.id for c in sequence if c.domain != domain.family.domain]
-    if foreign:
-        raise ValueError(f"run_learner: contexts {foreign} do not belong to domain {domain.name}")
+    _check_seed("run_learner", seed)
+    if not isinstance(config, ActiveLearnerConfig):
+        raise TypeError(
+            f"run_learner: config must be an ActiveLearnerConfig, got {type(config).__name__}"
+        )
+    sequence = _check_contexts("run_learner", "sequence", sequence, domain)
+    eval_contexts = _check_contexts(
+        "run_learner",
+        "eval_contexts",
+        domain.family.contexts() if eval_contexts is None else eval_contexts,
+        domain,
+    )
     if isinstance(gate, ScheduleGate) and any(not 0 <= p < len(sequence) for p in gate.positions):
         raise ValueError(f"run_learner: schedule positions must lie in [0, {len(sequence)})")
     if not isinstance(gate, DetectorGate | AlwaysGate | ScheduleGate | OracleGate):
@@ -516,9 +546,6 @@ def run_learner(
             "run_learner: retrain='warm' needs a fit config with a warm_start field (e.g. "
             f"inference.svi.SVIConfig), got {type(fit_config).__name__}"
         )
-    if eval_contexts is None:
-        eval_contexts = domain.family.contexts()
-    eval_contexts = list(eval_contexts)
     run = _LearnerRun(domain, gate, make_policy, fit_config, config, seed, eval_contexts)
     for position, context in enumerate(sequence):
         run.visit(position, context)

@@ -16,11 +16,14 @@ from lfd.active import (
     ActiveLearnerConfig,
     AlwaysGate,
     DetectorGate,
+    OracleGate,
+    ScheduleGate,
     derive_seed,
+    random_request_positions,
     run_learner,
     summed_mean_reward,
 )
-from lfd.detector import DetectorConfig, replay_detector
+from lfd.detector import DetectorConfig, UncertaintyDetector, replay_detector
 from lfd.ledger import replay_visits
 from tests.lfd.distance_policy import DistancePolicy
 
@@ -186,3 +189,239 @@ def test_default_evaluation_is_on_all_listed_contexts_of_the_domain():
     result = run(AlwaysGate(), sequence=SEQUENCE[:2], config=config, eval_contexts=chosen)
     ids = result.evaluations[-1][2].context_ids.tolist()
     assert list(dict.fromkeys(ids)) == [c.id for c in chosen]
+
+
+def _bad_run(**kwargs):
+    arguments = dict(sequence=SEQUENCE, gate=AlwaysGate())
+    arguments.update(kwargs)
+    gate = arguments.pop("gate")
+    return run(gate, config=replace(CONFIG, num_eval_episodes=0), **arguments)
+
+
+WINDOW = WindowConfig(size=2)
+TRACES = np.ones((3, 4))
+
+
+@pytest.mark.parametrize(
+    ("make", "error", "message"),
+    [
+        pytest.param(
+            lambda: ActiveLearnerConfig(window=WINDOW, num_eval_episodes=1.5),
+            TypeError,
+            "ActiveLearnerConfig: num_eval_episodes",
+            id="num_eval_episodes-float",
+        ),
+        pytest.param(
+            lambda: ActiveLearnerConfig(window=WINDOW, num_eval_episodes="2"),
+            TypeError,
+            "ActiveLearnerConfig: num_eval_episodes",
+            id="num_eval_episodes-str",
+        ),
+        pytest.param(
+            lambda: ActiveLearnerConfig(window=WINDOW, num_eval_episodes=True),
+            TypeError,
+            "ActiveLearnerConfig: num_eval_episodes",
+            id="num_eval_episodes-bool",
+        ),
+        pytest.param(
+            lambda: ActiveLearnerConfig(window=WINDOW, num_eval_episodes=-1),
+            ValueError,
+            "ActiveLearnerConfig: num_eval_episodes",
+            id="num_eval_episodes-negative",
+        ),
+        pytest.param(
+            lambda: ActiveLearnerConfig(window=WINDOW, num_samples=True),
+            TypeError,
+            "ActiveLearnerConfig: num_samples",
+            id="num_samples-bool",
+        ),
+        pytest.param(
+            lambda: ActiveLearnerConfig(window=WINDOW, horizon=2.5),
+            TypeError,
+            "ActiveLearnerConfig: horizon",
+            id="horizon-float",
+        ),
+        pytest.param(
+            lambda: DetectorGate(detector=DetectorConfig(), max_requests_per_context=1.5),
+            TypeError,
+            "DetectorGate: max_requests_per_context",
+            id="max_requests_per_context-float",
+        ),
+        pytest.param(
+            lambda: DetectorGate(detector=DetectorConfig(), max_requests_per_context="2"),
+            TypeError,
+            "DetectorGate: max_requests_per_context",
+            id="max_requests_per_context-str",
+        ),
+        pytest.param(
+            lambda: DetectorGate(detector=DetectorConfig(), max_requests_per_context=True),
+            TypeError,
+            "DetectorGate: max_requests_per_context",
+            id="max_requests_per_context-bool",
+        ),
+        pytest.param(
+            lambda: DetectorGate(detector={"c": 1.5}),
+            TypeError,
+            "DetectorGate: detector",
+            id="detector-dict",
+        ),
+        pytest.param(
+            lambda: OracleGate(num_episodes=2.5),
+            TypeError,
+            "OracleGate: num_episodes",
+            id="oracle-num_episodes-float",
+        ),
+        pytest.param(
+            lambda: OracleGate(num_episodes=True),
+            TypeError,
+            "OracleGate: num_episodes",
+            id="oracle-num_episodes-bool",
+        ),
+        pytest.param(
+            lambda: OracleGate(fraction="x"), TypeError, "OracleGate: fraction", id="fraction-str"
+        ),
+        pytest.param(
+            lambda: OracleGate(fraction=True), TypeError, "OracleGate: fraction", id="fraction-bool"
+        ),
+        pytest.param(
+            lambda: ScheduleGate(positions=("a",)),
+            TypeError,
+            "ScheduleGate: positions",
+            id="positions-str-item",
+        ),
+        pytest.param(
+            lambda: ScheduleGate(positions=(0, True)),
+            TypeError,
+            "ScheduleGate: positions",
+            id="positions-bool-item",
+        ),
+        pytest.param(
+            lambda: ScheduleGate(positions=(0, -1)),
+            ValueError,
+            "ScheduleGate: positions",
+            id="positions-negative",
+        ),
+        pytest.param(
+            lambda: ScheduleGate(positions=0),
+            TypeError,
+            "ScheduleGate: positions",
+            id="positions-int",
+        ),
+        pytest.param(
+            lambda: random_request_positions(1.5, 3, seed=0),
+            TypeError,
+            "random_request_positions: num_requests",
+            id="num_requests-float",
+        ),
+        pytest.param(
+            lambda: random_request_positions(2, 3, seed=1.5),
+            TypeError,
+            "random_request_positions: seed",
+            id="schedule-seed-float",
+        ),
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=0.1, lengths=[2.7, 1, 1]),
+            TypeError,
+            "replay_detector: lengths must be integers",
+            id="lengths-float",
+        ),
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=0.1, lengths=[True, 1, 1]),
+            TypeError,
+            "replay_detector: lengths must be integers",
+            id="lengths-bool",
+        ),
+        pytest.param(
+            lambda: replay_detector(np.ones((1, 3)), DetectorConfig(), omega=0.1, lengths=[2.7]),
+            TypeError,
+            "replay_detector: lengths must be integers",
+            id="lengths-one-float",
+        ),
+        pytest.param(
+            lambda: replay_detector(np.zeros((0, 5)), DetectorConfig(), omega=0.1),
+            ValueError,
+            "replay_detector: traces must hold at least one trace",
+            id="zero-traces",
+        ),
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=np.array([0.1, 0.2])),
+            ValueError,
+            r"replay_detector: omega must be a scalar or 3 values \(one per trace\)",
+            id="omega-length",
+        ),
+        pytest.param(
+            lambda: UncertaintyDetector(DetectorConfig(), omega=[0.1, 0.2], num_episodes=3),
+            ValueError,
+            r"UncertaintyDetector: omega must be a scalar or 3 values",
+            id="detector-omega-length",
+        ),
+        pytest.param(
+            lambda: UncertaintyDetector(DetectorConfig(), omega="x"),
+            TypeError,
+            "UncertaintyDetector: omega",
+            id="detector-omega-str",
+        ),
+        pytest.param(
+            lambda: UncertaintyDetector(DetectorConfig(), omega=0.1, num_episodes=2.0),
+            TypeError,
+            "UncertaintyDetector: num_episodes",
+            id="detector-num_episodes-float",
+        ),
+        pytest.param(
+            lambda: DetectorConfig(c="1"), TypeError, "DetectorConfig: c must be", id="c-str"
+        ),
+        pytest.param(
+            lambda: DetectorConfig(c=None), TypeError, "DetectorConfig: c must be", id="c-none"
+        ),
+        pytest.param(
+            lambda: DetectorConfig(c=True), TypeError, "DetectorConfig: c must be", id="c-bool"
+        ),
+        pytest.param(
+            lambda: DetectorConfig(m=True), TypeError, "DetectorConfig: m must be", id="m-bool"
+        ),
+        pytest.param(
+            lambda: DetectorConfig(t_start=1.0),
+            TypeError,
+            "DetectorConfig: t_start must be",
+            id="t_start-float",
+        ),
+        pytest.param(
+            lambda: _bad_run(sequence=["60", "65"]),
+            TypeError,
+            "run_learner: sequence must hold Context objects",
+            id="sequence-of-strings",
+        ),
+        pytest.param(
+            lambda: _bad_run(sequence="60"),
+            TypeError,
+            "run_learner: sequence must be a sequence of Context objects",
+            id="sequence-string",
+        ),
+        pytest.param(
+            lambda: _bad_run(eval_contexts=[SEQUENCE[0], 5.0]),
+            TypeError,
+            "run_learner: eval_contexts must hold Context objects",
+            id="eval_contexts-of-numbers",
+        ),
+        pytest.param(
+            lambda: _bad_run(eval_contexts=[]),
+            ValueError,
+            "run_learner: eval_contexts is empty",
+            id="eval_contexts-empty",
+        ),
+        pytest.param(
+            lambda: _bad_run(eval_contexts=[get_domain("Furuta").family.contexts()[0]]),
+            ValueError,
+            "do not belong to domain",
+            id="eval_contexts-foreign",
+        ),
+    ],
+)
+def test_bad_input_gives_a_clear_error_naming_the_field(make, error, message):
+    """Finding: bad values reached NumPy or Python internals (``"2" < 0``, ``np.isfinite("1")``,
+    ``c.domain`` on a string, a broadcast of Omega to the wrong length, a replay of zero traces
+    failing in ``UncertaintyDetector``) or were silently truncated (``lengths=[2.7]`` replayed 2
+    steps), and bools passed for ints. Each is now refused up front by a TypeError (wrong type) or
+    ValueError (value out of range) that names the function or class and the field."""
+    with pytest.raises(error, match=message):
+        make()
