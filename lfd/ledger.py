@@ -52,7 +52,6 @@ class RequestRecord:
     retrain: str
     """How this fit started: ``"scratch"`` (a fresh policy: always the first fit, and every fit
     with ``retrain="scratch"``) or ``"warm"`` (continued from the current policy)."""
-
     omega_after: float
     """Omega recomputed after this retraining."""
 
@@ -72,7 +71,6 @@ class VisitRecord:
     attempt: int
     """0 for the first visit of this position; >0 for restarts after a request (paper
     protocol) and for the further requests of a schedule that lists the position again."""
-
     context_id: str
     context_label: str | None
     gate: str
