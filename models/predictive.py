@@ -38,8 +38,17 @@ class PredictiveDistribution:
 
     def __post_init__(self) -> None:
         mean, std = self.mean, self.std
-        if not isinstance(mean, Tensor) or not isinstance(std, Tensor):
-            raise TypeError("PredictiveDistribution: mean and std must be torch tensors")
+        for name in ("mean", "std", "samples", "epistemic_std"):
+            value = getattr(self, name)
+            if not isinstance(value, Tensor) and (value is not None or name in ("mean", "std")):
+                raise TypeError(
+                    f"PredictiveDistribution: {name} must be a torch tensor, got "
+                    f"{type(value).__name__}"
+                )
+        if not mean.is_floating_point():
+            raise ValueError(
+                f"PredictiveDistribution: mean must be a floating-point tensor, got {mean.dtype}"
+            )
         if mean.dim() != 2:
             raise ValueError(
                 f"PredictiveDistribution: mean must be N x A, got shape {tuple(mean.shape)}"
@@ -48,11 +57,6 @@ class PredictiveDistribution:
             raise ValueError(
                 "PredictiveDistribution: std must have the shape of mean "
                 f"{tuple(mean.shape)}, got {tuple(std.shape)}"
-            )
-        if std.dtype != mean.dtype:
-            raise ValueError(
-                f"PredictiveDistribution: std dtype {std.dtype} differs from mean dtype "
-                f"{mean.dtype}"
             )
         if self.samples is not None and (
             self.samples.dim() != 3 or self.samples.shape[1:] != mean.shape
@@ -66,6 +70,22 @@ class PredictiveDistribution:
                 "PredictiveDistribution: epistemic_std must have the shape of mean "
                 f"{tuple(mean.shape)}, got {tuple(self.epistemic_std.shape)}"
             )
+        for name in ("std", "samples", "epistemic_std"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if value.dtype != mean.dtype:
+                raise ValueError(
+                    f"PredictiveDistribution: {name} dtype {value.dtype} differs from mean "
+                    f"dtype {mean.dtype}"
+                )
+            if value.device != mean.device:
+                raise ValueError(
+                    f"PredictiveDistribution: {name} is on {value.device}, mean on {mean.device}"
+                )
+        _check_std("std", std)
+        if self.epistemic_std is not None:
+            _check_std("epistemic_std", self.epistemic_std)
 
     @property
     def num_rows(self) -> int:
@@ -103,16 +123,22 @@ class PredictiveDistribution:
         reports), so the result is the sum of the per-dimension log densities.
 
         Args:
-            actions: `N x A` actions, or `A` for a single row broadcast over N.
+            actions: `N x A` actions, or `A` for a single row broadcast over N (any other
+                shape is a ``ValueError``).
 
         Returns:
             `N` tensor of log densities.
         """
-        actions = torch.as_tensor(actions, dtype=self.mean.dtype, device=self.mean.device)
-        if actions.shape[-1] != self.action_dim or actions.dim() > 2:
+        try:
+            actions = torch.as_tensor(actions, dtype=self.mean.dtype, device=self.mean.device)
+        except (TypeError, ValueError, RuntimeError) as err:
             raise ValueError(
-                f"log_prob: actions must be N x A = {tuple(self.mean.shape)}, got "
-                f"{tuple(actions.shape)}"
+                f"log_prob: actions must be numeric, got {type(actions).__name__}"
+            ) from err
+        if actions.shape != self.mean.shape and actions.shape != (self.action_dim,):
+            raise ValueError(
+                f"log_prob: actions must be N x A = {tuple(self.mean.shape)} or A = "
+                f"({self.action_dim},), got {tuple(actions.shape)}"
             )
         var = self.variance
         return (
@@ -131,3 +157,24 @@ class PredictiveDistribution:
             samples=move(self.samples),
             epistemic_std=move(self.epistemic_std),
         )
+
+
+def _check_std(name: str, value: Tensor) -> None:
+    """A standard deviation must be finite and >= 0 (NaN fails both comparisons)."""
+    if value.numel() == 0:
+        return
+    # One reduction and two Python floats: this runs on every control step (a few us).
+    low, high = torch.aminmax(value)
+    low, high = low.item(), high.item()
+    if low >= 0 and high < math.inf:
+        return
+    finite = torch.isfinite(value.detach())
+    if not finite.all():
+        rows = (~finite).any(-1).nonzero().flatten()[:5].tolist()
+        raise ValueError(
+            f"PredictiveDistribution: {name} contains NaN or inf (first bad rows: {rows})"
+        )
+    rows = (value.detach() < 0).any(-1).nonzero().flatten()[:5].tolist()
+    raise ValueError(
+        f"PredictiveDistribution: {name} must be >= 0, got {low:.6g} (first bad rows: {rows})"
+    )

@@ -1,4 +1,5 @@
 import math
+import re
 
 import pytest
 import torch
@@ -60,6 +61,101 @@ def test_shapes_are_checked_on_construction(kwargs, message):
 def test_log_prob_rejects_wrong_action_width():
     with pytest.raises(ValueError, match="actions must be N x A"):
         make().log_prob(torch.zeros(4, 2))
+
+
+@pytest.mark.parametrize("shape", [(5, 3), (1, 3), (4, 3, 1), (2, 4, 3), (), (4,), (3, 4)], ids=str)
+def test_log_prob_accepts_only_n_by_a_or_a_and_names_the_shapes(shape):
+    """Finding: only the action width was checked, so a wrong N gave a broadcasting
+    RuntimeError and a 0-d input an IndexError."""
+    expected = rf"actions must be N x A = \(4, 3\) or A = \(3,\), got {re.escape(str(shape))}"
+    with pytest.raises(ValueError, match=expected):
+        make().log_prob(torch.zeros(shape, dtype=torch.float64))
+
+
+def test_log_prob_of_one_row_broadcasts_over_n():
+    pd = make()
+    action = torch.randn(3, dtype=torch.float64)
+    torch.testing.assert_close(pd.log_prob(action), pd.log_prob(action.expand(4, 3)))
+    assert pd.log_prob(action.numpy()).shape == (4,)
+    with pytest.raises(ValueError, match="actions must be numeric"):
+        pd.log_prob("left")
+
+
+MEAN = torch.zeros(2, 3)
+STD = torch.ones(2, 3)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "message"),
+    [
+        ({"mean": MEAN.numpy(), "std": STD}, TypeError, "mean must be a torch tensor, got ndarray"),
+        ({"mean": MEAN, "std": [[1.0] * 3] * 2}, TypeError, "std must be a torch tensor, got list"),
+        (
+            {"mean": MEAN, "std": STD, "samples": MEAN.unsqueeze(0).numpy()},
+            TypeError,
+            "samples must be a torch tensor, got ndarray",
+        ),
+        (
+            {"mean": MEAN, "std": STD, "epistemic_std": 0.5},
+            TypeError,
+            "epistemic_std must be a torch tensor, got float",
+        ),
+        (
+            {"mean": MEAN.long(), "std": STD.long()},
+            ValueError,
+            "mean must be a floating-point tensor, got torch.int64",
+        ),
+        (
+            {"mean": MEAN, "std": STD, "samples": MEAN.unsqueeze(0).double()},
+            ValueError,
+            "samples dtype torch.float64 differs from mean dtype torch.float32",
+        ),
+        (
+            {"mean": MEAN, "std": STD, "epistemic_std": STD.double()},
+            ValueError,
+            "epistemic_std dtype torch.float64 differs",
+        ),
+        (
+            {"mean": MEAN, "std": STD.index_fill(0, torch.tensor([1]), -0.5)},
+            ValueError,
+            r"std must be >= 0, got -0.5 \(first bad rows: \[1\]\)",
+        ),
+        (
+            {"mean": MEAN, "std": STD.index_fill(0, torch.tensor([1]), float("nan"))},
+            ValueError,
+            r"std contains NaN or inf \(first bad rows: \[1\]\)",
+        ),
+        (
+            {"mean": MEAN, "std": STD.index_fill(0, torch.tensor([0]), float("inf"))},
+            ValueError,
+            r"std contains NaN or inf \(first bad rows: \[0\]\)",
+        ),
+        (
+            {"mean": MEAN, "std": STD, "epistemic_std": -STD},
+            ValueError,
+            r"epistemic_std must be >= 0, got -1 \(first bad rows: \[0, 1\]\)",
+        ),
+        (
+            {"mean": MEAN, "std": STD, "epistemic_std": STD * float("nan")},
+            ValueError,
+            "epistemic_std contains NaN or inf",
+        ),
+    ],
+)
+def test_every_field_is_validated_on_construction(kwargs, error, message):
+    """Finding: samples and epistemic_std were not checked to be tensors nor their dtypes, and
+    std was not checked to be non-negative and finite."""
+    with pytest.raises(error, match=message):
+        PredictiveDistribution(**kwargs)
+
+
+def test_zero_std_and_empty_batches_are_valid():
+    pd = PredictiveDistribution(mean=MEAN, std=torch.zeros(2, 3), epistemic_std=-torch.zeros(2, 3))
+    assert pd.uncertainty().tolist() == [0.0, 0.0]
+    empty = PredictiveDistribution(
+        mean=torch.zeros(0, 3), std=torch.zeros(0, 3), samples=torch.zeros(4, 0, 3)
+    )
+    assert empty.num_rows == 0
 
 
 def test_epistemic_uncertainty_requires_epistemic_std():
