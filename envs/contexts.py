@@ -8,11 +8,12 @@ parameters, and measures how far a context is from a set of training contexts.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
-__all__ = ["Context", "ContextFamily", "format_param"]
+__all__ = ["Context", "ContextFamily", "format_param", "param_value"]
 
 
 def format_param(value: float) -> str:
@@ -21,6 +22,23 @@ def format_param(value: float) -> str:
     if value.is_integer() and abs(value) < 1e15:
         return str(int(value))
     return repr(value)
+
+
+def param_value(owner: str, name: str, value: object) -> float:
+    """A context parameter as a float; it must be a real number (``int``, ``float``, a NumPy
+    scalar), not a bool or a string: ``float(True)`` would silently be 1.0, ``float("65")`` 65.
+
+    Raises:
+        ValueError: ``value`` is not a real number; the message names ``owner`` and ``name``.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(
+            f"{owner}: {name} must be a number, got {value!r} ({type(value).__name__})"
+        )
+    try:
+        return float(value)
+    except OverflowError:
+        raise ValueError(f"{owner}: {name} is too large for a float, got {value!r}") from None
 
 
 @dataclass(frozen=True)
@@ -55,11 +73,14 @@ class Context:
     def from_mapping(
         cls, domain: str, params: Mapping[str, float], label: str | None = None
     ) -> Context:
-        """Build a context from a ``{name: value}`` mapping (values are converted to float)."""
-        try:
-            items = tuple(sorted((str(k), float(v)) for k, v in params.items()))
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"Context {domain}: parameters must be numbers: {params!r}") from err
+        """Build a context from a ``{name: value}`` mapping of real numbers (converted to float;
+        a bool or a string is a ``ValueError``, see :func:`param_value`)."""
+        items = tuple(
+            sorted(
+                (str(k), param_value(f"Context {domain}", f"parameter {k}", v))
+                for k, v in params.items()
+            )
+        )
         return cls(domain=domain, params=items, label=label)
 
     @property

@@ -119,7 +119,7 @@ import gymnasium as gym
 import numpy as np
 
 from envs.batched import LockstepBatchedEnv, SingleRowEnv, validate_contexts
-from envs.contexts import Context
+from envs.contexts import Context, param_value
 from envs.domains import register_domain
 from envs.lqr import (
     InfiniteHorizonLQRSolution,
@@ -278,10 +278,7 @@ class FurutaContextFamily:
             )
         values = dict(_DEFAULT_PARAMETERS)
         for name, value in params.items():
-            try:
-                values[name] = float(value)
-            except (TypeError, ValueError):
-                raise ValueError(f"Furuta: {name} must be a number, got {value!r}") from None
+            values[name] = param_value("Furuta", name, value)
         for name, value in values.items():
             if not math.isfinite(value):
                 raise ValueError(f"Furuta: {name} must be finite, got {value!r}")

@@ -61,7 +61,7 @@ import gymnasium as gym
 import numpy as np
 
 from envs.batched import LockstepBatchedEnv, SingleRowEnv, validate_contexts
-from envs.contexts import Context
+from envs.contexts import Context, param_value
 from envs.domains import register_domain
 from envs.lqr import (
     FiniteHorizonLQRSolution,
@@ -189,12 +189,7 @@ class SlidingBlockContextFamily:
             )
         if "mass" not in params:
             raise ValueError("SlidingBlock: a context needs mass=...")
-        try:
-            mass = float(params["mass"])
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"SlidingBlock: mass must be a number, got {params['mass']!r}"
-            ) from None
+        mass = param_value("SlidingBlock", "mass", params["mass"])
         if not math.isfinite(mass) or mass <= 0:
             raise ValueError(f"SlidingBlock: mass must be a positive finite number, got {mass!r}")
         return Context(domain=self.domain, params=(("mass", mass),), label=label)

@@ -1,7 +1,8 @@
+import numpy as np
 import pytest
 
 from envs import Context, Episode, load_episodes, save_episodes
-from envs.contexts import format_param
+from envs.contexts import format_param, param_value
 
 
 def test_context_id_is_stable_and_order_independent():
@@ -16,7 +17,9 @@ def test_context_id_is_stable_and_order_independent():
 def test_context_rejects_bad_parameters():
     with pytest.raises(ValueError, match="finite"):
         Context.from_mapping("Block", {"mass": float("nan")})
-    with pytest.raises(ValueError, match="must be numbers"):
+    with pytest.raises(
+        ValueError, match=r"Context Block: parameter mass must be a number, got 'heavy'"
+    ):
         Context.from_mapping("Block", {"mass": "heavy"})
     with pytest.raises(KeyError, match="no parameter"):
         Context.from_mapping("Block", {"mass": 1})["length"]
@@ -68,3 +71,36 @@ def test_episode_shape_and_nan_checks():
 def test_load_episodes_reports_missing_file(tmp_path):
     with pytest.raises(ValueError, match="no such file"):
         load_episodes(tmp_path / "missing.npz")
+
+
+@pytest.mark.parametrize(
+    ("value", "shown"),
+    [
+        (True, r"True \(bool\)"),
+        (False, r"False \(bool\)"),
+        (np.bool_(True), r"np.True_ \(bool\)"),
+        ("65", r"'65' \(str\)"),
+        (None, r"None \(NoneType\)"),
+        ([65.0], r"\[65.0\] \(list\)"),
+        (np.array(65.0), r"array\(65.\) \(ndarray\)"),
+    ],
+)
+def test_context_parameters_must_be_real_numbers_not_bools(value, shown):
+    """Finding: ``float(True)`` is 1.0, so ``make_context(mass=True)`` was the mass-1 context
+    (and a string such as "65" was parsed). The shared check refuses anything that is not a
+    real number, naming the parameter and the value."""
+    with pytest.raises(ValueError, match=rf"owner: mass must be a number, got {shown}"):
+        param_value("owner", "mass", value)
+    with pytest.raises(
+        ValueError, match=rf"Context Block: parameter mass must be a number, got {shown}"
+    ):
+        Context.from_mapping("Block", {"mass": value})
+
+
+def test_context_parameters_accept_python_and_numpy_numbers():
+    for value in (65, 65.0, np.float64(65.0), np.float32(65.0), np.int64(65)):
+        assert param_value("owner", "mass", value) == 65.0
+        assert type(param_value("owner", "mass", value)) is float
+        assert Context.from_mapping("Block", {"mass": value}).id == "Block[mass=65]"
+    with pytest.raises(ValueError, match="mass is too large for a float"):
+        param_value("owner", "mass", 10**400)

@@ -63,11 +63,16 @@ def test_listed_contexts_span_over_ten_times_the_inertia():
         ({"mass": 0.01}, "unknown context parameters"),
         ({"tip_mass": float("inf")}, "finite"),
         ({"tip_mass": "big"}, "must be a number"),
+        ({"tip_mass": True}, r"Furuta: tip_mass must be a number, got True \(bool\)"),
+        ({"tip_mass": False}, r"Furuta: tip_mass must be a number, got False \(bool\)"),
+        ({"arm_mass": "0.1"}, r"Furuta: arm_mass must be a number, got '0.1' \(str\)"),
     ],
 )
 def test_bad_contexts_raise_value_error(params, match):
     with pytest.raises(ValueError, match=match):
         FAMILY.make_context(**params)
+    with pytest.raises(ValueError, match=match):
+        FAMILY.validate(params)
 
 
 def test_bad_options_raise():

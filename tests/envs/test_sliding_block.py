@@ -65,11 +65,23 @@ def test_contexts_ids_and_distance():
         ({"mass": 5.0, "length": 1.0}, "unknown context parameters"),
         ({}, "needs mass"),
         ({"mass": "heavy"}, "must be a number"),
+        ({"mass": True}, r"SlidingBlock: mass must be a number, got True \(bool\)"),
+        ({"mass": "65"}, r"SlidingBlock: mass must be a number, got '65' \(str\)"),
+        ({"mass": None}, r"SlidingBlock: mass must be a number, got None"),
     ],
 )
 def test_bad_contexts_raise_value_error(params, match):
     with pytest.raises(ValueError, match=match):
         FAMILY.make_context(**params)
+    with pytest.raises(ValueError, match=match):
+        FAMILY.validate(params)
+
+
+def test_boolean_mass_is_not_mass_one():
+    """Finding: ``make_context(mass=True)`` was accepted as mass 1."""
+    with pytest.raises(ValueError, match="must be a number, got True"):
+        SlidingBlockEnv(context={"mass": True})
+    assert FAMILY.make_context(mass=np.float64(1.0)) == FAMILY.make_context(mass=1)
 
 
 def test_bad_options_and_states_raise():
