@@ -48,8 +48,9 @@ class PredictivePolicy(Protocol):
             inputs: `N x D` raw (unnormalised) inputs.
             num_samples: number of posterior draws `S` (>= 1); families with a closed-form
                 predictive still return `S` samples.
-            seed: if given, the draws are a deterministic function of it and the global RNG state
-                is left untouched.
+            seed: if given, a non-negative integer (``models.validation.check_seed``: a float,
+                bool or string is a ``TypeError``, a negative one a ``ValueError``); the draws are
+                a deterministic function of it and the global RNG state is left untouched.
 
         Returns:
             `N x A` predictive distribution in action units, with `S x N x A` samples.
@@ -57,5 +58,9 @@ class PredictivePolicy(Protocol):
         ...
 
     def controller(self, *, num_samples: int, seed: int) -> Controller:
-        """Freeze `num_samples` posterior draws into a fast :class:`Controller`."""
+        """Freeze `num_samples` posterior draws into a fast :class:`Controller`.
+
+        ``seed`` is required and checked like ``predict``'s (``None`` is refused: the frozen
+        draws must be reproducible).
+        """
         ...
