@@ -264,7 +264,7 @@ class FurutaContextFamily:
     parameter_names: tuple[str, ...] = tuple(sorted(_DEFAULT_PARAMETERS))
 
     def contexts(self) -> Sequence[Context]:
-        """Tip masses 0, 3, 6, 9, 12, 15, 18 g, labelled "0" .. "6"."""
+        """Tip masses 0, 10, 20, 35, 50, 70, 100 g, labelled "0" .. "6"."""
         return tuple(
             self.make_context(label=str(i), tip_mass=m) for i, m in enumerate(_LISTED_TIP_MASSES)
         )
