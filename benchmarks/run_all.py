@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    nice -n 5 .venv/bin/python -m benchmarks            # full: about 20 minutes on 2 cores
+    nice -n 5 .venv/bin/python -m benchmarks            # full: 15-20 minutes on 2 cores
     nice -n 5 .venv/bin/python -m benchmarks --quick    # a few minutes, a smoke check
     .venv/bin/python -m benchmarks --smoke              # seconds: structure only (the test)
 
@@ -167,9 +167,9 @@ class BenchmarkSuiteConfig:
                 rollouts=RolloutBenchmarkConfig(),
                 training=TrainingSectionConfig(),
                 # bench_gp's own full run takes ~25 minutes; the same sizes with fewer repeats,
-                # whole fits only at n = 500 and 60 sparse steps keep this section near 12
-                # (of which ~7 are the 3 alternating Cholesky/CG steps and 3 GPyTorch predicts
-                # at n = 5,000: large_n_repeats, not cut, as the README quotes those ratios).
+                # whole fits only at n = 500 and 60 sparse steps keep this section at 7-12
+                # (most of it the 3 alternating Cholesky/CG steps and 3 GPyTorch predicts at
+                # n = 5,000: large_n_repeats, not cut, as the README quotes those ratios).
                 gp=GPBenchmarkConfig(
                     converge_max_n=500,
                     sparse_steps=60,
