@@ -52,6 +52,7 @@ from lfd.detector import (
 )
 from lfd.ledger import Ledger, RequestRecord, VisitRecord
 from models.protocol import Controller, PredictivePolicy
+from models.validation import check_seed
 
 __all__ = [
     "ActiveLearnerConfig",
@@ -72,14 +73,6 @@ __all__ = [
 ]
 
 UncertaintyKind = Literal["total", "epistemic"]
-
-
-def _check_seed(owner: str, seed: Any) -> None:
-    """Refuse a seed that is not a non-negative int (no int() truncation, no bools)."""
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-        raise TypeError(f"{owner}: seed must be an int, got {seed!r}")
-    if seed < 0:
-        raise ValueError(f"{owner}: seed must be >= 0, got {seed}")
 
 
 def _check_contexts(owner: str, name: str, contexts: Any, domain: Domain) -> list[Context]:
@@ -260,7 +253,7 @@ def random_request_positions(
     """
     _check_int("random_request_positions", "num_requests", num_requests, minimum=1)
     _check_int("random_request_positions", "num_positions", num_positions, minimum=1)
-    _check_seed("random_request_positions", seed)
+    check_seed(seed, "random_request_positions")
     rng = np.random.default_rng(seed)
     distinct = min(num_requests, num_positions)
     # Drawn first and alone, so budgets within one request per position keep their old draws.
@@ -523,7 +516,7 @@ def run_learner(
         A :class:`LearnerResult` with the ledger, Omegas, evaluations and the final policy.
     """
     # Every demonstration, fit, probe and evaluation seed derives from this one.
-    _check_seed("run_learner", seed)
+    check_seed(seed, "run_learner")
     if not isinstance(config, ActiveLearnerConfig):
         raise TypeError(
             f"run_learner: config must be an ActiveLearnerConfig, got {type(config).__name__}"
