@@ -32,9 +32,9 @@ def as_tensor_2d(
 ) -> Tensor:
     """Convert `N x width` array-like to a tensor of ``dtype``, checking shape and finiteness.
 
-    A 1-D input of length ``width`` is read as one row. Finiteness is checked on the values as
-    given, before the cast, so a finite float64 value beyond float32's range is reported as
-    such and not as NaN or inf.
+    A 1-D input of length ``width`` is read as one row. NaN or inf in the values as given is
+    reported as such, and a finite value that overflows in the cast (a float64 beyond float32's
+    range) as exceeding the range.
 
     Raises:
         ValueError: wrong number of dimensions or columns, no rows, NaN/inf entries, or values
@@ -57,11 +57,13 @@ def as_tensor_2d(
         )
     if source.shape[0] == 0 and not allow_empty:
         raise ValueError(f"{name} is empty (0 rows)")
-    if not torch.isfinite(source).all():
-        raise ValueError(f"{name} contain NaN or inf (first bad rows: {_bad_rows(source)})")
+    # One finiteness reduction on the cast values (this runs on every control step); only when
+    # it fails are the given values inspected, to tell NaN/inf apart from values that overflow
+    # in the cast (a finite float64 beyond float32's range).
     tensor = source.to(dtype)
-    narrowed = source.is_floating_point() and torch.finfo(source.dtype).max > torch.finfo(dtype).max
-    if narrowed and not torch.isfinite(tensor).all():
+    if not torch.isfinite(tensor).all():
+        if not torch.isfinite(source).all():
+            raise ValueError(f"{name} contain NaN or inf (first bad rows: {_bad_rows(source)})")
         limit = torch.finfo(dtype).max
         raise ValueError(
             f"{name}: values exceed the range of {str(dtype).removeprefix('torch.')} "
