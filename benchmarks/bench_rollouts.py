@@ -107,8 +107,10 @@ class RolloutBenchmarkConfig:
     """Expert episodes the HalfCheetah BBB is fitted on."""
     sliding_block_repeats: int = 15
     """Timed rollouts per variant for the sliding block."""
-    half_cheetah_repeats: int = 5
-    """Timed rollouts per variant for HalfCheetah."""
+    half_cheetah_repeats: int = 15
+    """Timed rollouts per variant for HalfCheetah. The policy's share is a difference of two
+    wall times, so single repeats scatter widely (0.5x to 1.4x the physics in runs of 5 here):
+    15 keep the median steady (about 50 s)."""
     min_run_time: float = 1.0
     """Seconds per callable of the per-call timings, split into rotating rounds of blocks of
     about 40 ms (:func:`benchmarks.timing.time_rotating`; at least 3 rounds)."""
