@@ -22,7 +22,6 @@ It prints the tables and writes JSON (``benchmarks/results/furuta_transfer.json`
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -33,6 +32,7 @@ from pathlib import Path
 import torch
 
 import envs  # noqa: F401  (registers the domains)
+from benchmarks.timing import write_json
 from envs.demonstrations import collect_demonstrations
 from envs.furuta import FurutaDomain, compute_swing_up_success
 from envs.rollouts import ExpertPolicy, rollout
@@ -194,8 +194,7 @@ def main(argv: list[str] | None = None) -> dict:
                 f"{row['context']:>8} {row['tip_mass_g']:>8.0f} {row['success_rate']:>8.2f} "
                 f"{row['mean_reward']:>9.1f} {row['mean_sigma']:>8.4f}"
             )
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(report, indent=2))
+    write_json(args.output, report, allow_nan=True)
     print(f"\nwrote {args.output}")
     return report
 

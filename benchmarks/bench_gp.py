@@ -48,7 +48,7 @@ from typing import Any
 import gpytorch
 import torch
 
-from benchmarks.timing import RotatingTimes, command_line, time_rotating
+from benchmarks.timing import RotatingTimes, command_line, time_rotating, write_json
 from inference.ensemble import DeepEnsembleFitConfig
 from inference.fit import fit
 from inference.gp import ExactGPFitConfig, SparseGPFitConfig, negative_log_marginal_likelihood
@@ -499,8 +499,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     results = run_gp_benchmark(config)
     results["meta"]["command"] = command_line("python -m benchmarks.bench_gp", argv)
     print(format_table(results))
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(results, indent=2, allow_nan=False) + "\n")
+    write_json(args.output, results)
     print(f"\nwrote {args.output} ({results['meta']['total_s']:.0f} s)")
     return results
 

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import os
 import platform
 import statistics
@@ -44,7 +43,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401  (registers the domains)
-from benchmarks.timing import command_line
+from benchmarks.timing import command_line, write_json
 from envs.furuta import FurutaDomain, compute_pendulum_angles, compute_swing_up_success
 from envs.rollouts import ExpertPolicy, rollout
 from envs.sliding_block import (
@@ -304,8 +303,7 @@ def main(argv: list[str] | None = None) -> dict:
             f"  {name}: mean {100 * r['mean_relative_regret']:.1f}%, max "
             f"{100 * r['max_relative_regret']:.1f}% (mass {r['argmax_mass']})"
         )
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(report, indent=2))
+    write_json(args.output, report, allow_nan=True)
     print(f"\nwrote {args.output}")
     return report
 

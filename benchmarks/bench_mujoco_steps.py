@@ -27,7 +27,6 @@ Prints a table and writes JSON with its command (default ``benchmarks/results/mu
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -42,7 +41,7 @@ import numpy as np
 import torch
 from mujoco import rollout
 
-from benchmarks.timing import command_line, time_rotating
+from benchmarks.timing import command_line, time_rotating, write_json
 from envs.domains import get_domain
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -198,8 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         "results": rows,
     }
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
+    write_json(out, result, indent=1)
     print(f"wrote {out} ({result['wall_time_s']:.0f} s)")
     return 0
 

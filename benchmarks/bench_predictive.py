@@ -32,7 +32,6 @@ function (``benchmarks/run_all.py``).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -47,7 +46,7 @@ from pyro.infer import Predictive
 from torch import nn
 
 import inference  # noqa: F401  (registers the fit routines)
-from benchmarks.timing import RotatingTimes, command_line, time_rotating
+from benchmarks.timing import RotatingTimes, command_line, time_rotating, write_json
 from inference.fit import fit
 from inference.svi import SVIConfig, resolve_batching
 from models.bbb import BBBConfig, BBBPolicy
@@ -381,8 +380,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     results["command"] = command_line("python -m benchmarks.bench_predictive", argv)
     print(format_table(results))
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(results, indent=2, allow_nan=False) + "\n")
+    write_json(args.output, results)
     print(f"wrote {args.output} ({results['wall_time_s']:.0f} s)")
     return results
 

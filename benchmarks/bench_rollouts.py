@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import json
 import os
 import pstats
 import statistics
@@ -67,7 +66,7 @@ import torch
 import envs  # noqa: F401  (registers the domains)
 import inference  # noqa: F401  (registers the fit routines)
 from benchmarks.bench_predictive import bare_chain
-from benchmarks.timing import command_line, time_rotating
+from benchmarks.timing import command_line, time_rotating, write_json
 from envs.contexts import Context
 from envs.demonstrations import collect_demonstrations
 from envs.domains import Domain, get_domain
@@ -623,8 +622,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     results = run_rollout_benchmark(config)
     results["command"] = command_line("python -m benchmarks.bench_rollouts", argv)
     print(format_table(results))
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(results, indent=2, allow_nan=False))
+    write_json(args.output, results)
     print(f"wrote {args.output} ({results['wall_time_s']:.0f} s)")
     return results
 

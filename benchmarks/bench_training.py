@@ -30,7 +30,6 @@ function (``benchmarks/run_all.py``).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -47,6 +46,7 @@ import torch
 from torch.utils import benchmark
 
 import inference  # noqa: F401  (registers the fit routines)
+from benchmarks.timing import write_json
 from inference.fit import fit
 from inference.svi import (
     FusedELBOLoss,
@@ -414,8 +414,7 @@ def main(argv: list[str] | None = None) -> dict:
         + "".join(f" --full-fit {f}" for f in args.full_fit)
     )
     print(format_table(results))
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(results, indent=2))
+    write_json(args.output, results, allow_nan=True)
     print(f"wrote {args.output}")
     return results
 

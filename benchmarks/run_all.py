@@ -55,6 +55,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from benchmarks.timing import write_json
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SECTIONS = (
     "predictive",
@@ -1130,10 +1132,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print()
     print(format_summary_table([SummaryRow(**row) for row in summary["figures"]]))
     output = args.output or default_output(mode)
-    output.parent.mkdir(parents=True, exist_ok=True)
-    tmp = output.with_suffix(output.suffix + ".tmp")
-    tmp.write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
-    tmp.replace(output)
+    write_json(output, summary, indent=1)
     print(f"\nwrote {output}")
     if summary["failed_sections"]:
         print(f"FAILED sections: {summary['failed_sections']}", file=sys.stderr)

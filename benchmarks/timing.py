@@ -1,4 +1,4 @@
-"""Timing helpers shared by the benchmarks: rotating rounds of every variant, and the command line.
+"""Helpers shared by the benchmarks: rotating rounds of every variant, the command line, JSON out.
 
 Issue 6 asks for ratios measured side by side, as medians of repeated measurements. Timing each
 variant in its own back-to-back block lets machine load that comes and goes (this is a shared
@@ -13,12 +13,16 @@ is steady, and the second is the steadier under load that changes between rounds
 
 from __future__ import annotations
 
+import json
 import statistics
 import sys
 import timeit
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
+
+from envs.atomic import atomic_write_text
 
 
 @dataclass(frozen=True)
@@ -136,3 +140,8 @@ def command_line(program: str, argv: Sequence[str] | None) -> str:
     ``argv`` is ``None``)."""
     args = sys.argv[1:] if argv is None else list(argv)
     return " ".join([program, *args])
+
+
+def write_json(path: str | Path, data: Any, *, indent: int = 2, allow_nan: bool = False) -> Path:
+    """Write a benchmark's results atomically (no half-written JSON if a run is stopped)."""
+    return atomic_write_text(path, json.dumps(data, indent=indent, allow_nan=allow_nan) + "\n")

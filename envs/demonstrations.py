@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, is_dataclass, replace
 from pathlib import Path
@@ -22,6 +21,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from envs.atomic import atomic_write
 from envs.contexts import Context
 from envs.domains import Domain, Expert
 from envs.episodes import Episode
@@ -213,16 +213,7 @@ def save_episodes_parquet(episodes: Sequence[Episode], path: str | os.PathLike) 
         "has_expert_actions": [ep.expert_actions is not None for ep in episodes],
     }
     table = pa.table(columns).replace_schema_metadata({"unsure": json.dumps(metadata)})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda tmp: pq.write_table(table, tmp))
 
 
 def load_episodes_parquet(path: str | os.PathLike) -> list[Episode]:

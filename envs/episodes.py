@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from envs.atomic import atomic_write
 
 __all__ = ["Episode", "load_episodes", "save_episodes"]
 
@@ -122,16 +123,12 @@ def save_episodes(episodes: Sequence[Episode], path: str | os.PathLike) -> Path:
         "num_steps": np.array([ep.num_steps for ep in episodes], dtype=np.int64),
         "meta_json": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as fh:  # a file object: savez would append ".npz" to a name
             np.savez_compressed(fh, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+
+    return atomic_write(path, write)
 
 
 def load_episodes(path: str | os.PathLike) -> list[Episode]:

@@ -29,9 +29,7 @@ import csv
 import hashlib
 import io
 import json
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -40,21 +38,13 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from envs.atomic import atomic_write_text
 from envs.domains import get_domain
 from envs.experts import list_expert_paths, load_expert
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 EVAL_SEEDS = tuple(range(10_000, 10_010))
 NUM_STEPS = 1000
-
-
-def _atomic_write_text(text: str, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
 
 
 def evaluate_expert_on_contexts(
@@ -111,7 +101,7 @@ def cached_evaluation(
         if cached.get("key") == key:
             return cached["returns"]
     returns = evaluate_expert_on_contexts(domain_name, expert_path, labels)
-    _atomic_write_text(json.dumps({"key": key, "returns": returns}) + "\n", cache_path)
+    atomic_write_text(cache_path, json.dumps({"key": key, "returns": returns}) + "\n")
     return returns
 
 
@@ -226,15 +216,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                         f"{np.std(returns):.3f}",
                     ]
                 )
-        _atomic_write_text(buffer.getvalue(), out_dir / f"transfer_{domain_name}.csv")
+        atomic_write_text(out_dir / f"transfer_{domain_name}.csv", buffer.getvalue())
 
     buffer = io.StringIO()
     if score_rows:
         writer = csv.DictWriter(buffer, fieldnames=list(score_rows[0]), lineterminator="\n")
         writer.writeheader()
         writer.writerows(score_rows)
-    _atomic_write_text(buffer.getvalue(), out_dir / "scores.csv")
-    _atomic_write_text(json.dumps(report, indent=1) + "\n", out_dir / "experts.json")
+    atomic_write_text(out_dir / "scores.csv", buffer.getvalue())
+    atomic_write_text(out_dir / "experts.json", json.dumps(report, indent=1) + "\n")
 
     lines = [
         "# MuJoCo experts: scores and transfer matrices",
@@ -267,7 +257,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for domain_name, data in report["domains"].items():
         lines += ["", f"## {domain_name} transfer matrix", ""]
         lines.append(_matrix_markdown(data["transfer"], labels))
-    _atomic_write_text("\n".join(lines) + "\n", out_dir / "README.md")
+    atomic_write_text(out_dir / "README.md", "\n".join(lines) + "\n")
     print(f"wrote {out_dir}", flush=True)
     return 0
 

@@ -37,7 +37,6 @@ import json
 import os
 import platform
 import sys
-import tempfile
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -57,6 +56,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from torch import nn
 
+from envs.atomic import atomic_write, atomic_write_text
 from envs.contexts import Context
 from envs.domains import get_domain
 from envs.experts import (
@@ -201,26 +201,6 @@ def _policy_kwargs(config: ExpertTrainingConfig) -> dict[str, Any]:
     return kwargs
 
 
-def _atomic_torch_save(obj: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _atomic_write_text(text: str, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
 def _pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -325,7 +305,7 @@ def save_checkpoint(
         state["obs_mean"] = torch.as_tensor(venv.obs_rms.mean)
         state["obs_var"] = torch.as_tensor(venv.obs_rms.var)
         state["obs_count"] = float(venv.obs_rms.count)
-    _atomic_torch_save(state, path)
+    atomic_write(path, lambda tmp: torch.save(state, tmp))
 
 
 def load_checkpoint(path: Path, model: PPO | ARS, venv: Any) -> dict[str, Any]:
@@ -629,7 +609,7 @@ def run_job(
                     domain_name, context, config, seed, attempt_dir, cpu_budget=budget_left
                 )
                 save_expert(expert_config, tensors, attempt_dir / "expert.json")
-                _atomic_write_text(json.dumps({"mean_return": score}) + "\n", result_path)
+                atomic_write_text(result_path, json.dumps({"mean_return": score}) + "\n")
             log(
                 f"{domain_name} {label} attempt {attempt + 1} (seed {seed}): own-context mean "
                 f"return {score:.1f} (bar {config.quality_bar:g}), "

@@ -26,6 +26,7 @@ import pandas as pd
 import torch
 
 import inference  # noqa: F401  (registers every fitting routine)
+from envs.atomic import atomic_write
 from envs.demonstrations import collect_demonstrations
 from envs.domains import get_domain
 from envs.rollouts import ExpertPolicy, rollout
@@ -195,10 +196,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(str(err))
     print(format_summary(table))
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.out.with_suffix(args.out.suffix + ".tmp")
-        table.to_csv(tmp, index=False)
-        tmp.replace(args.out)
+        atomic_write(args.out, lambda tmp: table.to_csv(tmp, index=False))
     return 0
 
 

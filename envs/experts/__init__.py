@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +28,7 @@ from typing import Any
 import numpy as np
 from safetensors.numpy import load_file, save_file
 
+from envs.atomic import atomic_write, atomic_write_text
 from envs.contexts import Context
 
 __all__ = [
@@ -394,19 +394,6 @@ def find_expert_path(
     )
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; these files are committed and shared
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_expert(
     config: MlpExpertConfig, tensors: Mapping[str, np.ndarray], path: str | os.PathLike
 ) -> Path:
@@ -417,7 +404,7 @@ def save_expert(
     path = Path(path)
     arrays = {name: np.ascontiguousarray(value) for name, value in tensors.items()}
     MlpExpert(config, arrays)  # validates shapes and names before anything is written
-    _atomic_write(path.with_suffix(".safetensors"), lambda tmp: save_file(arrays, tmp))
+    atomic_write(path.with_suffix(".safetensors"), lambda tmp: save_file(arrays, tmp))
     text = json.dumps(config.to_json_dict(), indent=2, sort_keys=False) + "\n"
-    _atomic_write(path.with_suffix(".json"), lambda tmp: Path(tmp).write_text(text))
+    atomic_write_text(path.with_suffix(".json"), text)
     return path.with_suffix(".json")
