@@ -574,6 +574,7 @@ class _LearnerRun:
         self.omegas: list[float] = []
         self.requests_per_context: dict[str, int] = {}
         self.eval_contexts: list[Context] = eval_contexts
+        self._acting: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
         self.evaluations: list[tuple[int, int, RolloutResult]] = []
 
     def rollout(self, policy, contexts, num_episodes: int, seed: int, monitor=None):
@@ -610,12 +611,19 @@ class _LearnerRun:
         self.evaluations.append((position, num_requests, evaluation))
 
     def act(self) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-        """The current policy as an env callable (predictive mean, sigma of the chosen kind)."""
+        """The current policy as an env callable (predictive mean, sigma of the chosen kind).
+
+        Built once per fit and reused by Omega, the probes and the evaluations until the next
+        one: controllers are frozen and draw nothing per call, so rebuilding them (weight
+        draws; an exact GP's Cholesky factor) would only repeat the same work.
+        """
         assert self.policy is not None
-        controller = self.policy.controller(
-            num_samples=self.config.num_samples, seed=derive_seed(self.seed, "controller")
-        )
-        return make_policy_fn(controller, self.config.uncertainty)
+        if self._acting is None:
+            controller = self.policy.controller(
+                num_samples=self.config.num_samples, seed=derive_seed(self.seed, "controller")
+            )
+            self._acting = make_policy_fn(controller, self.config.uncertainty)
+        return self._acting
 
     def visit(self, position: int, context: Context) -> None:
         gate = self.gate
@@ -800,6 +808,7 @@ class _LearnerRun:
             self.policy = self.make_policy(inputs.shape[1], targets.shape[1])
         else:
             fit_config = replace(fit_config, warm_start=True)
+        self._acting = None  # the policy changes: the next act() freezes the new one
         start = time.perf_counter()
         fit(self.policy, inputs, targets, config=fit_config, seed=fit_seed, progress=False)
         fit_time = time.perf_counter() - start

@@ -425,3 +425,29 @@ def test_bad_input_gives_a_clear_error_naming_the_field(make, error, message):
     ValueError (value out of range) that names the function or class and the field."""
     with pytest.raises(error, match=message):
         make()
+
+
+def test_the_controller_is_frozen_once_per_fit():
+    """Finding: every probe, Omega update and evaluation froze a fresh controller from the same
+    policy and seed (weight draws, for an exact GP a Cholesky factor), three or more times per
+    request. Now one controller per fit serves them all (controllers draw nothing per call, so
+    the results are the same; the BBB and Furuta issue checks ran unchanged)."""
+    built = []
+
+    class CountingPolicy(DistancePolicy):
+        def controller(self, *, num_samples, seed):
+            built.append(seed)
+            return super().controller(num_samples=num_samples, seed=seed)
+
+    gate = DetectorGate(detector=ALWAYS_FIRES, protocol="paper", max_requests_per_context=2)
+    result = run_learner(
+        DOMAIN,
+        SEQUENCE,
+        gate,
+        make_policy=lambda d, a: CountingPolicy(input_dim=d, action_dim=a),
+        fit_config=None,
+        config=CONFIG,
+        seed=0,
+    )
+    assert result.ledger.num_requests == 6
+    assert len(built) == result.ledger.num_requests
