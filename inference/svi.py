@@ -48,7 +48,14 @@ from pyro.infer import Trace_ELBO, TraceMeanField_ELBO
 from torch import Tensor
 
 from inference.fit import FitResult, LossMonitor, fit
-from models.bnn import ACTIVATIONS, MeanFieldNormalGuide, PointGuide, PyroMLPPolicy, literal_values
+from models.bnn import (
+    ACTIVATIONS,
+    IN_PLACE_ACTIVATIONS,
+    MeanFieldNormalGuide,
+    PointGuide,
+    PyroMLPPolicy,
+    literal_values,
+)
 from models.thakur2019 import Thakur2019Policy
 from models.validation import check_seed, check_training_data, preserved_modes, seeded
 
@@ -278,7 +285,7 @@ class FusedELBOLoss:
         self._analytic_kl = config.analytic_kl
         self._num_data = num_data
         self._complexity_weight = model.complexity_weight
-        self._activation_ = _IN_PLACE_ACTIVATIONS.get(
+        self._activation_ = IN_PLACE_ACTIVATIONS.get(
             model.activation, ACTIVATIONS[model.activation]
         )
         # Sites in the guide's (and Pyro's) order: layers.0.weight, layers.0.bias, ...
@@ -470,15 +477,6 @@ class FusedELBOLoss:
 
 
 _LOG_2PI = math.log(2.0 * math.pi)
-
-#: In-place variants of ``models.bnn.ACTIVATIONS`` whose backward uses only their output (an
-#: activation missing here runs out of place).
-_IN_PLACE_ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
-    "relu": torch.relu_,
-    "tanh": torch.tanh_,
-    "sigmoid": torch.sigmoid_,
-    "elu": F.elu_,
-}
 
 
 def _affine(h: Tensor, weight: Tensor, bias: Tensor) -> Tensor:

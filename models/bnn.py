@@ -56,6 +56,7 @@ from models.validation import (
 
 __all__ = [
     "ACTIVATIONS",
+    "IN_PLACE_ACTIVATIONS",
     "BayesianLinear",
     "BayesianMLP",
     "MeanFieldNormalGuide",
@@ -74,12 +75,11 @@ ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
     "sigmoid": torch.sigmoid,
 }
 
-#: In-place variants of :data:`ACTIVATIONS` for the no-grad control path, where every hidden
-#: activation overwrites a fresh affine output (an activation missing here runs out of place).
-#: Together with the two-pass moments of ``summarise``, the policy's added time in a rollout fell
-#: 1.19x (10 HalfCheetah episodes) and 1.26x (100 sliding-block episodes) with S = 100, measured
-#: side by side against the previous version (``benchmarks/bench_rollouts.py --baseline-rev``).
-_IN_PLACE_ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
+#: In-place variants of :data:`ACTIVATIONS`, for code where every hidden activation overwrites a
+#: fresh affine output: the no-grad control path, and the fused SVI loss (their backward uses
+#: only their output). An activation missing here runs out of place. Measure a change with
+#: ``python -m benchmarks.bench_rollouts --baseline-rev REV``.
+IN_PLACE_ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
     "relu": torch.relu_,
     "tanh": torch.tanh_,
     "sigmoid": torch.sigmoid_,
@@ -479,7 +479,7 @@ class StackedMLPController:
         ]
         self.num_samples, self.input_dim = folded[0][0].shape[0], folded[0][0].shape[-1]
         self.dtype = folded[0][0].dtype
-        self._activation_ = _IN_PLACE_ACTIVATIONS.get(activation, ACTIVATIONS[activation])
+        self._activation_ = IN_PLACE_ACTIVATIONS.get(activation, ACTIVATIONS[activation])
         self._noise_var = None if noise_var is None else noise_var * scale_y.square()
 
     @torch.no_grad()
