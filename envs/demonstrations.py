@@ -101,8 +101,10 @@ def collect_demonstrations(
         if horizon is not None:
             options["horizon"] = horizon
         expert = domain.make_expert(context, **options)
-    if not (isinstance(action_noise, int | float) and np.isfinite(action_noise)) or (
-        action_noise < 0
+    if (
+        isinstance(action_noise, bool)
+        or not (isinstance(action_noise, int | float) and np.isfinite(action_noise))
+        or action_noise < 0
     ):
         raise ValueError(f"collect_demonstrations: action_noise must be >= 0, got {action_noise!r}")
     acting: Expert = expert
