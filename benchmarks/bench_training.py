@@ -145,7 +145,8 @@ def bench_fits(
     paths = LOSS_PATHS if baseline is None else ("baseline", *LOSS_PATHS)
     runs: dict[str, list[dict]] = {path: [] for path in paths}
     for repeat in range(repeats):
-        for path in paths:
+        shift = repeat % len(paths)  # rotate the order, so that no path always runs first
+        for path in paths[shift:] + paths[:shift]:
             policy = case["build"]()
             if path == "baseline":
                 config = replace(full_config, num_epochs=num_epochs)
@@ -182,7 +183,7 @@ def bench_fits(
             "projected_full_fit_s": full_config.num_epochs * per_epoch / rate,
             "final_losses": [r["final_loss"] for r in runs[path]],
         }
-    # Per-repeat ratios (each pair ran back to back), then their median.
+    # Per-repeat ratios (each pair ran back to back, in rotating order), then their median.
     ratios = [
         f["steps_per_second"] / p["steps_per_second"]
         for p, f in zip(runs["pyro"], runs["fused"], strict=True)

@@ -737,8 +737,10 @@ def collect_training_rows(result: dict[str, Any]) -> list[SummaryRow]:
                 fused["steps_per_second_median"],
                 "steps/s",
                 f"Pyro ELBO loss {pyro_path['steps_per_second_median']:.1f} steps/s",
-                row["speedup_fused_over_pyro_median"],
+                # Older results lack the ratio of the medians: computed from the same medians.
+                fused["steps_per_second_median"] / pyro_path["steps_per_second_median"],
                 "x faster",
+                extra={"ratio_median_of_rounds": row["speedup_fused_over_pyro_median"]},
             )
         )
     projected = {row["family"]: row["fused"]["projected_full_fit_s"] for row in result["fits"]}
