@@ -39,5 +39,7 @@ def test_quickstart_refuses_bad_arguments(capsys):
         quickstart.main(["--families", "no such policy"])
     assert exit_info.value.code == 2
     assert "unknown policy families" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exit_info:
         quickstart.main(["--num-episodes", "0"])
+    assert exit_info.value.code == 2
+    assert "--num-episodes >= 1" in capsys.readouterr().err
