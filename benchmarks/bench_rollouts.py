@@ -50,10 +50,8 @@ import cProfile
 import os
 import pstats
 import statistics
-import subprocess
 import sys
 import time
-import types
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from datetime import UTC, datetime
@@ -66,7 +64,7 @@ import torch
 import envs  # noqa: F401  (registers the domains)
 import inference  # noqa: F401  (registers the fit routines)
 from benchmarks.bench_predictive import bare_chain
-from benchmarks.timing import command_line, time_rotating, write_json
+from benchmarks.timing import command_line, load_module_at, time_rotating, write_json
 from envs.contexts import Context
 from envs.demonstrations import collect_demonstrations
 from envs.domains import Domain, get_domain
@@ -270,27 +268,6 @@ def make_replay_policy(actions: np.ndarray) -> Callable[[np.ndarray], np.ndarray
         return actions[:, next(steps)]
 
     return act
-
-
-def load_module_at(revision: str, path: str) -> types.ModuleType:
-    """A repository file as of a git revision, as a separate module beside today's.
-
-    Our own file from our own history (not untrusted input); the module imports today's
-    dependencies.
-    """
-    source = subprocess.run(
-        ["git", "show", f"{revision}:{path}"],
-        capture_output=True,
-        text=True,
-        check=True,
-        cwd=REPO_ROOT,
-    ).stdout
-    name = f"{path.removesuffix('.py').replace('/', '_')}_at_{revision.replace('~', '_')}"
-    module = types.ModuleType(name)
-    module.__file__ = f"{revision}:{path}"
-    sys.modules[name] = module  # dataclasses look their module up while building classes
-    exec(compile(source, module.__file__, "exec"), module.__dict__)
-    return module
 
 
 @dataclass(frozen=True)

@@ -33,8 +33,6 @@ import argparse
 import os
 import platform
 import statistics
-import subprocess
-import sys
 import time
 import types
 from collections.abc import Sequence
@@ -46,7 +44,8 @@ import torch
 from torch.utils import benchmark
 
 import inference  # noqa: F401  (registers the fit routines)
-from benchmarks.timing import write_json
+from benchmarks.bench_predictive import make_windows
+from benchmarks.timing import load_module_at, write_json
 from inference.fit import fit
 from inference.svi import (
     FusedELBOLoss,
@@ -62,15 +61,6 @@ from models.thakur2019 import Thakur2019Policy
 
 INPUT_DIM, ACTION_DIM, NUM_ROWS = 43, 6, 20_000
 LOSS_PATHS = ("pyro", "fused")
-
-
-def make_windows(num_rows: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """Synthetic stand-ins for HalfCheetah windows: raw-scale inputs, a smooth nonlinear target."""
-    g = torch.Generator().manual_seed(seed)
-    x = 3.0 * torch.randn(num_rows, INPUT_DIM, generator=g) + 1.0
-    w = torch.randn(INPUT_DIM, ACTION_DIM, generator=g) / INPUT_DIM**0.5
-    y = torch.tanh(x @ w) + 0.05 * torch.randn(num_rows, ACTION_DIM, generator=g)
-    return x, y
 
 
 def make_cases() -> list[dict]:
@@ -103,15 +93,7 @@ def load_svi_at(revision: str) -> types.ModuleType:
 
     Importing it registers its ``fit_svi`` with ``inference.fit``; today's is registered back.
     """
-    source = subprocess.run(
-        ["git", "show", f"{revision}:inference/svi.py"], capture_output=True, text=True, check=True
-    ).stdout
-    name = f"svi_at_{revision}"
-    module = types.ModuleType(name)
-    module.__file__ = f"{revision}:inference/svi.py"
-    sys.modules[name] = module  # dataclasses look their module up while building the config
-    # Our own file from our own history (not untrusted input).
-    exec(compile(source, module.__file__, "exec"), module.__dict__)
+    module = load_module_at(revision, "inference/svi.py")
     fit.register(PyroMLPPolicy)(fit_svi)
     return module
 

@@ -1,4 +1,4 @@
-"""Helpers shared by the benchmarks: rotating rounds of every variant, the command line, JSON out.
+"""Helpers shared by the benchmarks: rotating rounds, the command line, JSON out, old revisions.
 
 Issue 6 asks for ratios measured side by side, as medians of repeated measurements. Timing each
 variant in its own back-to-back block lets machine load that comes and goes (this is a shared
@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import json
 import statistics
+import subprocess
 import sys
 import timeit
+import types
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -145,3 +147,24 @@ def command_line(program: str, argv: Sequence[str] | None) -> str:
 def write_json(path: str | Path, data: Any, *, indent: int = 2, allow_nan: bool = False) -> Path:
     """Write a benchmark's results atomically (no half-written JSON if a run is stopped)."""
     return atomic_write_text(path, json.dumps(data, indent=indent, allow_nan=allow_nan) + "\n")
+
+
+def load_module_at(revision: str, path: str) -> types.ModuleType:
+    """A repository file as of a git revision, as a separate module beside today's.
+
+    Our own file from our own history (not untrusted input); the module imports today's
+    dependencies.
+    """
+    source = subprocess.run(
+        ["git", "show", f"{revision}:{path}"],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=Path(__file__).resolve().parents[1],  # the repository
+    ).stdout
+    name = f"{path.removesuffix('.py').replace('/', '_')}_at_{revision.replace('~', '_')}"
+    module = types.ModuleType(name)
+    module.__file__ = f"{revision}:{path}"
+    sys.modules[name] = module  # dataclasses look their module up while building classes
+    exec(compile(source, module.__file__, "exec"), module.__dict__)
+    return module
