@@ -43,16 +43,10 @@ from envs.episodes import Episode
 from envs.rollouts import RolloutResult, rollout
 from envs.windows import WindowConfig, build_window_dataset
 from inference.fit import fit
-from lfd.detector import (
-    DetectorConfig,
-    UncertaintyDetector,
-    _check_int,
-    _check_number,
-    compute_omega,
-)
+from lfd.detector import DetectorConfig, UncertaintyDetector, compute_omega
 from lfd.ledger import Ledger, RequestRecord, VisitRecord
 from models.protocol import Controller, PredictivePolicy
-from models.validation import check_seed
+from models.validation import check_int, check_number, check_seed
 
 __all__ = [
     "ActiveLearnerConfig",
@@ -139,7 +133,7 @@ class DetectorGate:
                 f"DetectorGate: protocol must be 'paper' or 'thakur2019-code', got "
                 f"{self.protocol!r}"
             )
-        _check_int(
+        check_int(
             "DetectorGate", "max_requests_per_context", self.max_requests_per_context, minimum=1
         )
         if self.protocol == "thakur2019-code" and self.detector.omega_rule != "max":
@@ -199,7 +193,7 @@ class ScheduleGate:
             )
         positions = tuple(positions)
         for p in positions:
-            _check_int("ScheduleGate", "positions", p, minimum=0)
+            check_int("ScheduleGate", "positions", p, minimum=0)
         if 0 not in positions:
             raise ValueError(
                 "ScheduleGate: positions must include 0: the first context is always trained, so "
@@ -227,10 +221,10 @@ class OracleGate:
     num_episodes: int = 3
 
     def __post_init__(self) -> None:
-        _check_number("OracleGate", "fraction", self.fraction)
+        check_number("OracleGate", "fraction", self.fraction)
         if not 0 < self.fraction <= 1:
             raise ValueError(f"OracleGate: fraction must be in (0, 1], got {self.fraction}")
-        _check_int("OracleGate", "num_episodes", self.num_episodes, minimum=1)
+        check_int("OracleGate", "num_episodes", self.num_episodes, minimum=1)
 
     @property
     def name(self) -> str:
@@ -251,8 +245,8 @@ def random_request_positions(
     times at one position may have) requests every position once and draws the remaining
     ``num_requests - num_positions`` uniformly with replacement from all positions, 0 included.
     """
-    _check_int("random_request_positions", "num_requests", num_requests, minimum=1)
-    _check_int("random_request_positions", "num_positions", num_positions, minimum=1)
+    check_int("random_request_positions", "num_requests", num_requests, minimum=1)
+    check_int("random_request_positions", "num_positions", num_positions, minimum=1)
     check_seed(seed, "random_request_positions")
     rng = np.random.default_rng(seed)
     distinct = min(num_requests, num_positions)
@@ -306,10 +300,10 @@ class ActiveLearnerConfig:
 
     def __post_init__(self) -> None:
         for name in ("num_demos_per_request", "omega_num_episodes", "num_samples"):
-            _check_int("ActiveLearnerConfig", name, getattr(self, name), minimum=1)
-        _check_int("ActiveLearnerConfig", "num_eval_episodes", self.num_eval_episodes, minimum=0)
+            check_int("ActiveLearnerConfig", name, getattr(self, name), minimum=1)
+        check_int("ActiveLearnerConfig", "num_eval_episodes", self.num_eval_episodes, minimum=0)
         if self.horizon is not None:
-            _check_int("ActiveLearnerConfig", "horizon", self.horizon, minimum=1)
+            check_int("ActiveLearnerConfig", "horizon", self.horizon, minimum=1)
         if not isinstance(self.retrain, str) or self.retrain not in ("scratch", "warm"):
             raise ValueError("ActiveLearnerConfig: retrain must be 'scratch' or 'warm'")
         if not isinstance(self.uncertainty, str) or self.uncertainty not in ("total", "epistemic"):

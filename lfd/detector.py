@@ -22,12 +22,13 @@ its decisions bit for bit.
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+
+from models.validation import check_int, check_number
 
 __all__ = [
     "DetectorConfig",
@@ -39,24 +40,6 @@ __all__ = [
 ]
 
 OmegaRule = Literal["mean", "max"]
-
-
-def _check_int(owner: str, name: str, value: Any, *, minimum: int) -> None:
-    """Refuse anything but an integer >= ``minimum`` (bools, floats and strings included).
-
-    A wrong type is a TypeError, a value out of range a ValueError; both name the field.
-    """
-    message = f"{owner}: {name} must be an integer >= {minimum}, got {value!r}"
-    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{message} ({type(value).__name__})")
-    if value < minimum:
-        raise ValueError(message)
-
-
-def _check_number(owner: str, name: str, value: Any) -> None:
-    """Refuse anything but a real number (bools and strings included), naming the field."""
-    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{owner}: {name} must be a number, got {value!r} ({type(value).__name__})")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,11 +57,11 @@ class DetectorConfig:
     ``"max"`` (the original code)."""
 
     def __post_init__(self) -> None:
-        _check_number("DetectorConfig", "c", self.c)
+        check_number("DetectorConfig", "c", self.c)
         if not np.isfinite(self.c) or self.c <= 0:
             raise ValueError(f"DetectorConfig: c must be a positive finite number, got {self.c}")
-        _check_int("DetectorConfig", "m", self.m, minimum=1)
-        _check_int("DetectorConfig", "t_start", self.t_start, minimum=1)
+        check_int("DetectorConfig", "m", self.m, minimum=1)
+        check_int("DetectorConfig", "t_start", self.t_start, minimum=1)
         if not isinstance(self.omega_rule, str) or self.omega_rule not in ("mean", "max"):
             raise ValueError(
                 f"DetectorConfig: omega_rule must be 'mean' or 'max', got {self.omega_rule!r}"
@@ -146,7 +129,7 @@ class UncertaintyDetector:
             raise TypeError(
                 f"UncertaintyDetector: config must be a DetectorConfig, got {type(config).__name__}"
             )
-        _check_int("UncertaintyDetector", "num_episodes", num_episodes, minimum=1)
+        check_int("UncertaintyDetector", "num_episodes", num_episodes, minimum=1)
         omega = _as_omega_array("UncertaintyDetector", omega, num_episodes, "episode")
         if not np.isfinite(omega).all() or (omega < 0).any():
             raise ValueError(f"UncertaintyDetector: omega must be finite and >= 0, got {omega}")

@@ -13,7 +13,9 @@ from torch import Tensor, nn
 
 __all__ = [
     "as_tensor_2d",
+    "check_int",
     "check_num_samples",
+    "check_number",
     "check_policy_arguments",
     "check_seed",
     "check_training_data",
@@ -121,6 +123,24 @@ def check_policy_arguments(
     if dtype not in (torch.float32, torch.float64):
         raise ValueError(f"{owner}: dtype must be torch.float32 or torch.float64, got {dtype}")
     return config
+
+
+def check_int(owner: str, name: str, value: Any, *, minimum: int) -> None:
+    """Refuse anything but an integer >= ``minimum`` (bools, floats and strings included).
+
+    A wrong type is a TypeError, a value out of range a ValueError; both name the field.
+    """
+    message = f"{owner}: {name} must be an integer >= {minimum}, got {value!r}"
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{message} ({type(value).__name__})")
+    if value < minimum:
+        raise ValueError(message)
+
+
+def check_number(owner: str, name: str, value: Any) -> None:
+    """Refuse anything but a real number (bools and strings included), naming the field."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{owner}: {name} must be a number, got {value!r} ({type(value).__name__})")
 
 
 def check_num_samples(num_samples: int) -> int:
