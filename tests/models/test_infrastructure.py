@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass
 
@@ -93,6 +94,16 @@ def test_as_tensor_2d_reports_float32_overflow_apart_from_nan_and_inf():
     largest = torch.finfo(torch.float32).max
     ok = as_tensor_2d(np.array([[largest, -largest]]), width=2, name="x", dtype=torch.float32)
     assert torch.isfinite(ok).all()
+
+
+def test_as_tensor_2d_finite_values_whose_sum_overflows_pass_and_opposite_infs_fail():
+    """The check sums first and looks elementwise only when the sum is not finite: finite values
+    that overflow the sum are accepted, and +inf beside -inf (a NaN sum) is refused."""
+    largest = torch.finfo(torch.float32).max
+    ok = as_tensor_2d(torch.full((2, 3), largest), width=3, name="x", dtype=torch.float32)
+    assert torch.isfinite(ok).all() and not torch.isfinite(ok.sum())
+    with pytest.raises(ValueError, match=r"x contain NaN or inf \(first bad rows: \[1\]\)"):
+        as_tensor_2d([[1.0, 2.0], [math.inf, -math.inf]], width=2, name="x", dtype=torch.float32)
 
 
 @pytest.mark.parametrize(
