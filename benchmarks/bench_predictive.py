@@ -7,12 +7,17 @@ Measures, for BBB on HalfCheetah's window-2 input (43 inputs, 6 actions; hidden 
   (the baselines a Pyro user would write),
 * the policy's frozen :class:`~models.bnn.StackedMLPController` (the control-loop path: input
   validation, batched matmuls, mean/std over draws, a ``PredictiveDistribution``),
-* a bare chain of ``torch.baddbmm`` on the same stacked weights (the floor),
+* the controller's network alone (``evaluate``: one GEMM for the first layer, narrow layers
+  zero-padded; no validation, no moments),
+* a bare chain of ``torch.baddbmm`` on the same stacked weights, unpadded (the issue's "bare
+  batched matmul": what a hand-written batched evaluation of the draws costs),
 * ``policy.predict`` (draws fresh weights every call) and a batch of 16 parallel episodes;
 
 MC-dropout batched against a Python loop over 100 dropout masks; the thakur2019 ensemble's
-controller; and SVI steps per second for BBB and thakur2019 on 20,000 synthetic windows (with the
-default ``SVIConfig.loss``; ``benchmarks/bench_training.py`` compares the loss paths).
+controller; one row through a narrow layer with and without the controller's zero padding
+(``baddbmm_one_row``); and SVI steps per second for BBB and thakur2019 on 20,000 synthetic
+windows (with the default ``SVIConfig.loss``; ``benchmarks/bench_training.py`` compares the loss
+paths).
 
 The variants compared with each other are timed side by side in rotating rounds
 (:func:`benchmarks.timing.time_rotating`): every round times each variant of a case once, as one
@@ -50,8 +55,10 @@ from benchmarks.timing import RotatingTimes, command_line, time_rotating, write_
 from inference.fit import fit
 from inference.svi import SVIConfig, resolve_batching
 from models.bbb import BBBConfig, BBBPolicy
+from models.bnn import SMALL_MATMUL_MACS
 from models.mc_dropout import MCDropoutConfig, MCDropoutPolicy
 from models.thakur2019 import Thakur2019Policy
+from models.validation import preserved_modes, seeded
 
 INPUT_DIM, ACTION_DIM, NUM_SAMPLES = 43, 6, 100
 
@@ -88,10 +95,16 @@ def timed_row(times: RotatingTimes, ratios: dict[str, tuple[str, str]]) -> dict:
     }
 
 
-def bare_chain(controller) -> Callable[[torch.Tensor], torch.Tensor]:
-    """The floor: the same stacked weights through baddbmm + ReLU, nothing else."""
-    layers = controller._layers  # the benchmark reads the frozen stack on purpose
-    num_samples = controller.num_samples
+def bare_chain(policy, *, num_samples: int, seed: int) -> Callable[[torch.Tensor], torch.Tensor]:
+    """The bare batched matmul: the weights ``policy.controller`` freezes, plain baddbmm + ReLU.
+
+    The same draws (same seed), stacked `S x in x out` and evaluated as one ``torch.baddbmm``
+    per layer on the expanded input, unpadded; nothing else (no validation, no normalisation,
+    no moments): what a hand-written batched evaluation of the draws costs.
+    """
+    with preserved_modes(policy), torch.no_grad(), seeded(seed):
+        weights = policy.draw_weights(num_samples)
+    layers = [(w.transpose(-1, -2).contiguous(), b.unsqueeze(-2).contiguous()) for w, b in weights]
 
     def run(x: torch.Tensor) -> torch.Tensor:
         (w, b), *rest = layers
@@ -119,7 +132,7 @@ def bench_bbb(
     batch = x_train[:16]
     z = policy.input_normalizer.transform(obs)
     controller = policy.controller(num_samples=num_samples, seed=0)
-    bare = bare_chain(controller)
+    bare = bare_chain(policy, num_samples=num_samples, seed=0)
     parallel = Predictive(policy.model, guide=policy.guide, num_samples=num_samples, parallel=True)
     serial = Predictive(policy.model, guide=policy.guide, num_samples=num_samples, parallel=False)
 
@@ -144,6 +157,7 @@ def bench_bbb(
             "pyro_predictive_parallel": pyro_parallel,
             "pyro_predictive_serial": pyro_serial,
             "controller": lambda: controller(obs),
+            "controller_network_only": lambda: controller.evaluate(obs),
             "bare_baddbmm": lambda: bare(obs),
             "predict_fresh_draws": lambda: policy.predict(obs, num_samples=num_samples),
             "controller_batch16": lambda: controller(batch),
@@ -155,6 +169,7 @@ def bench_bbb(
             "speedup_vs_predictive_parallel": ("pyro_predictive_parallel", "controller"),
             "speedup_vs_predictive_serial": ("pyro_predictive_serial", "controller"),
             "controller_over_bare": ("controller", "bare_baddbmm"),
+            "bare_over_controller_network": ("bare_baddbmm", "controller_network_only"),
             "predict_fresh_draws_over_controller": ("predict_fresh_draws", "controller"),
             "batch16_over_controller": ("controller_batch16", "controller"),
         },
@@ -169,6 +184,35 @@ def bench_bbb(
         ],
         "controller_over_bare": row["ratios"]["controller_over_bare"]["of_medians"],
         "max_abs_mean_difference_vs_pyro": float((pyro_mean - ours).abs().max()),
+    }
+
+
+def bench_small_matmul(timing: Timing, num_samples: int = NUM_SAMPLES) -> dict:
+    """One row through a 30 x 10 layer of ``S`` draws (below :data:`SMALL_MATMUL_MACS`, where
+    torch's ``baddbmm`` loops elementwise), the same layer zero-padded to 30 x 14 (as
+    :class:`~models.bnn.StackedMLPController` stores it), and a 20 x 20 one for scale."""
+    g = torch.Generator().manual_seed(0)
+
+    def layer(inputs: int, outputs: int):
+        w = torch.randn(num_samples, inputs, outputs, generator=g)
+        b = torch.randn(num_samples, 1, outputs, generator=g)
+        h = torch.randn(num_samples, 1, inputs, generator=g)
+        return lambda: torch.baddbmm(b, h, w)
+
+    padded = -(-SMALL_MATMUL_MACS // 30)
+    times = timing.run(
+        {
+            "layer_30x10": layer(30, 10),
+            f"layer_30x{padded}_padded": layer(30, padded),
+            "layer_20x20": layer(20, 20),
+        }
+    )
+    row = timed_row(times, {"unpadded_over_padded": ("layer_30x10", f"layer_30x{padded}_padded")})
+    return {
+        "family": "baddbmm_one_row",
+        "hidden_sizes": [30, 10],
+        "num_samples": num_samples,
+        **row,
     }
 
 
@@ -230,7 +274,7 @@ def bench_thakur(x_train, y_train, timing: Timing) -> dict:
         with torch.no_grad():
             return parallel(z)["obs"]
 
-    bare = bare_chain(controller)
+    bare = bare_chain(policy, num_samples=25, seed=0)
     times = timing.run(
         {
             "pyro_predictive_one_pass_of_25_members": pyro_one_pass,
@@ -359,6 +403,7 @@ def run_predictive_benchmark(
         )
     if include_thakur:
         results["predictive"].append(bench_thakur(x_train, y_train, timing))
+    results["predictive"].append(bench_small_matmul(timing, num_samples))
     if include_svi:
         results["svi"] = bench_svi(x_train, y_train)
     results["machine"]["load_average_at_end"] = list(os.getloadavg())

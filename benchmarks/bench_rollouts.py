@@ -457,7 +457,7 @@ def bench_case(
         windows = np.resize(windows, (case.num_episodes, windows.shape[1]))
     x64 = torch.from_numpy(windows)
     x = x64.to(controller.dtype)
-    bare = bare_chain(controller)
+    bare = bare_chain(policy, num_samples=config.num_samples, seed=config.seed)
     calls: dict[str, Callable[[], Any]] = {
         "policy_fn_ms": lambda: bbb(windows),
         "controller_ms": lambda: controller(x64),

@@ -601,6 +601,20 @@ def collect_predictive_rows(result: dict[str, Any]) -> list[SummaryRow]:
                     extra=_rounds_extra(row, "controller_over_bare"),
                 )
             )
+            if "controller_network_only" in s:  # summaries from before it was measured lack it
+                network = s["controller_network_only"]
+                rows.append(
+                    SummaryRow(
+                        "predictive",
+                        f"BBB fast path, network only, 1 obs ({arch})",
+                        _ms(network),
+                        "ms",
+                        f"bare batched matmul {_ms(s['bare_baddbmm']):.3f} ms",
+                        s["bare_baddbmm"] / network,
+                        "x faster",
+                        extra=_rounds_extra(row, "bare_over_controller_network"),
+                    )
+                )
             rows.append(
                 SummaryRow(
                     "predictive",

@@ -57,6 +57,7 @@ from models.validation import (
 __all__ = [
     "ACTIVATIONS",
     "IN_PLACE_ACTIVATIONS",
+    "SMALL_MATMUL_MACS",
     "BayesianLinear",
     "BayesianMLP",
     "MeanFieldNormalGuide",
@@ -431,13 +432,28 @@ def inverse_softplus(value: float) -> float:
     return value + math.log(-math.expm1(-value))
 
 
+#: torch's CPU ``baddbmm`` multiplies matrices with fewer than this many multiply-adds each
+#: (rows x inner x columns) by an elementwise loop instead of BLAS, several times slower per
+#: multiply-add: one row through S = 100 draws of a 30 x 10 layer took 34 us, of the same layer
+#: zero-padded to 30 x 14 14 us, of a 20 x 20 one 10 us (one core; ``python -m
+#: benchmarks.bench_predictive``, case ``baddbmm_one_row``). :class:`StackedMLPController` pads
+#: hidden widths with inert units to stay above it.
+SMALL_MATMUL_MACS = 400
+
+
 class StackedMLPController:
     """``S`` frozen MLP weight sets evaluated as one batched computation.
 
     The input standardisation is folded into the first layer and the output de-normalisation into
-    the last, so evaluating is ``L`` batched matmuls (``torch.baddbmm`` over `S x B x H`) and the
-    activations; mean and standard deviations are then taken over the `S` draws (population
-    variance, ``ddof = 0``, as the original code's ``tf.nn.moments``).
+    the last. The first layer of all draws is one GEMM (`B x D` times `D x S H`, the draws side
+    by side), every later layer a batched matmul (``torch.baddbmm`` over `S x B x H`), then mean
+    and standard deviations over the `S` draws (population variance, ``ddof = 0``, as the
+    original code's ``tf.nn.moments``). A hidden layer too narrow for BLAS at one row (its
+    inputs times outputs below :data:`SMALL_MATMUL_MACS`) is widened with units whose weights,
+    bias and outgoing weights are zero, so they change no output. On the control loop's one
+    observation the network measured 1.13x faster than one plain ``baddbmm`` per layer on the
+    unpadded weights (43-90-30-10-6, S = 100; ``python -m benchmarks.bench_predictive``,
+    ``bare_over_controller_network``).
 
     Args:
         weights: per layer ``(W, b)``, ``W`` `S x out x in`, ``b`` `S x out`, in normalised units.
@@ -467,52 +483,95 @@ class StackedMLPController:
         # y = f * scale + loc -> (W * scale) h + (b * scale + loc); the same layer if L = 1.
         w, b = folded[-1]
         folded[-1] = (w * scale_y.unsqueeze(-1), b * scale_y + loc_y)
-        # Stored transposed and contiguous (fresh copies: the controller stays frozen whatever
-        # happens to the policy), as baddbmm wants them: `S x in x out` and `S x 1 x out`.
-        copy = torch.contiguous_format
-        self._layers = [
-            (
-                w.transpose(-1, -2).clone(memory_format=copy),
-                b.unsqueeze(-2).clone(memory_format=copy),
-            )
-            for w, b in folded
-        ]
-        self.num_samples, self.input_dim = folded[0][0].shape[0], folded[0][0].shape[-1]
-        self.dtype = folded[0][0].dtype
+        w, b = folded[0]
+        num_samples, width, input_dim = w.shape
+        self.num_samples, self.input_dim, self.dtype = num_samples, input_dim, w.dtype
+        # All fresh contiguous copies: the controller stays frozen whatever happens to the
+        # policy. First layer: `D x S H` with column s H + h the weight of draw s, unit h.
+        self._first = (
+            w.permute(2, 0, 1).reshape(input_dim, num_samples * width).contiguous(),
+            b.reshape(num_samples * width).clone(),
+        )
+        self._first_width = width
+        # Later layers transposed for baddbmm, `S x in x out` and `S x 1 x out`, hidden widths
+        # padded with zeros (a padded unit outputs activation(0); its outgoing weights are zero).
+        self._layers: list[tuple[Tensor, Tensor]] = []
+        in_width = width
+        for index, (w, b) in enumerate(folded[1:], start=2):
+            out_width = w.shape[1]
+            if index < len(folded) and in_width * out_width < SMALL_MATMUL_MACS:
+                out_width = -(-SMALL_MATMUL_MACS // in_width)
+            padded_w = w.new_zeros(num_samples, in_width, out_width)
+            padded_w[:, : w.shape[2], : w.shape[1]] = w.transpose(-1, -2)
+            padded_b = b.new_zeros(num_samples, 1, out_width)
+            padded_b[:, 0, : b.shape[1]] = b
+            self._layers.append((padded_w, padded_b))
+            in_width = out_width
         self._activation_ = IN_PLACE_ACTIVATIONS.get(activation, ACTIVATIONS[activation])
-        self._noise_var = None if noise_var is None else noise_var * scale_y.square()
+        self._noise_std = None if noise_var is None else noise_var.sqrt() * scale_y
 
-    @torch.no_grad()
     def evaluate(self, x: Tensor) -> Tensor:
-        """Noiseless outputs in action units, `S x B x A`, for validated `B x D` raw inputs."""
+        """Noiseless outputs in action units, `S x B x A`, for validated `B x D` raw inputs.
+
+        No autograd graph is built: the weights are frozen copies that require no grad, and
+        validated inputs (:func:`~models.validation.as_tensor_2d`) are detached; cheaper than a
+        ``torch.no_grad`` context on every control step.
+        """
+        w, b = self._first
+        h = torch.addmm(b, x, w)
+        # One row: `1 x S H` is already `S x 1 x H` in memory (one view instead of two).
+        h = (
+            h.view(self.num_samples, 1, self._first_width)
+            if x.shape[0] == 1
+            else h.view(x.shape[0], self.num_samples, self._first_width).transpose(0, 1)
+        )
         act_ = self._activation_
-        (w, b), *rest = self._layers
-        h = torch.baddbmm(b, x.expand(self.num_samples, *x.shape), w)
-        for w, b in rest:
+        for w, b in self._layers:
             h = torch.baddbmm(b, act_(h), w)
         return h
 
     def summarise(self, f: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """``(mean, std, epistemic_std)`` over the draws of `S x B x A` outputs."""
-        # Two passes (mean, then the mean of squared deviations) rather than torch.var_mean,
-        # which measured 2.5x slower over the leading dim at 100 x 10 x 6 (115 against 45 us);
-        # the two-pass population variance is as accurate.
-        mean = f.mean(dim=0)
-        var = (f - mean).square_().mean(dim=0)
-        epistemic = var.sqrt()
-        std = epistemic if self._noise_var is None else (var + self._noise_var).sqrt()
+        mean, epistemic = _mean_and_population_std(f)
+        # hypot(e, n) = sqrt(e^2 + n^2): the noise added in quadrature, in one op.
+        std = epistemic if self._noise_std is None else torch.hypot(epistemic, self._noise_std)
         return mean, std, epistemic
 
     @property
     def noise_std(self) -> Tensor | None:
         """`A` observation-noise std in action units (``None``: no noise)."""
-        return None if self._noise_var is None else self._noise_var.sqrt()
+        return self._noise_std
 
     def __call__(self, inputs: Tensor) -> PredictiveDistribution:
         """Predict for `B x D` raw inputs (one observation may be a `D` vector)."""
         x = as_tensor_2d(inputs, width=self.input_dim, name="inputs", dtype=self.dtype)
         mean, std, epistemic = self.summarise(self.evaluate(x))
+        if math.isfinite(epistemic.sum().item()):
+            # One reduction stands in for PredictiveDistribution's checks: the epistemic std is
+            # the square root of a variance (>= 0 or NaN), so a finite sum makes it and the total
+            # std (noise variance added) finite and >= 0; shapes and dtypes hold by construction.
+            return PredictiveDistribution._from_checked(mean, std, epistemic)
+        # NaN/inf (weights or inputs that overflow): the full checks name what is wrong.
         return PredictiveDistribution(mean=mean, std=std, epistemic_std=epistemic)
+
+
+#: Up to this many outputs per draw (`B x A`), ``torch.std_mean`` over the draws is faster than
+#: two passes; beyond it much slower (one core, S = 100: 10 against 17 us at 1 x 6, 15 against
+#: 17 us at 2 x 6, 22 against 17 us at 3 x 6, 99 against 20 us at 16 x 6).
+_STD_MEAN_MAX_OUTPUTS = 12
+
+
+def _mean_and_population_std(f: Tensor) -> tuple[Tensor, Tensor]:
+    """Mean and population std (``ddof = 0``, as ``tf.nn.moments``) over dim 0 of `S x ...`.
+
+    Both routes are accurate (Welford's update, or the mean of squared deviations from the
+    mean); which one runs depends only on the shape, so the same inputs give the same numbers.
+    """
+    if math.prod(f.shape[1:]) <= _STD_MEAN_MAX_OUTPUTS:
+        std, mean = torch.std_mean(f, dim=0, correction=0)
+        return mean, std
+    mean = f.mean(dim=0)
+    return mean, (f - mean).square_().mean(dim=0).sqrt_()
 
 
 class PyroMLPPolicy(nn.Module):

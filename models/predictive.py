@@ -87,6 +87,27 @@ class PredictiveDistribution:
         if self.epistemic_std is not None:
             _check_std("epistemic_std", self.epistemic_std)
 
+    @classmethod
+    def _from_checked(
+        cls, mean: Tensor, std: Tensor, epistemic_std: Tensor | None = None
+    ) -> PredictiveDistribution:
+        """Build without :meth:`__post_init__`'s checks, for producers that establish them.
+
+        Only for the frozen controllers' control-loop path, whose outputs have the shape, dtype
+        and device of ``mean`` by construction and whose stds are square roots of a variance
+        they have checked to be finite (so finite and >= 0); the full checks cost about as
+        much as the rest of the controller's overhead. Everything else constructs normally.
+        """
+        pd = object.__new__(cls)
+        for name, value in (
+            ("mean", mean),
+            ("std", std),
+            ("samples", None),
+            ("epistemic_std", epistemic_std),
+        ):
+            object.__setattr__(pd, name, value)
+        return pd
+
     @property
     def num_rows(self) -> int:
         """`N`, the number of input rows."""

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
+
+import numpy as np
 import pyro
 import pytest
 import torch
@@ -11,6 +14,9 @@ from pyro.infer import Predictive
 from inference.fit import fit
 from inference.svi import SVIConfig
 from models.bbb import BBBConfig, BBBPolicy, bbb_paper_config
+from models.bnn import ACTIVATIONS, StackedMLPController, _mean_and_population_std
+from models.normalization import Standardizer
+from models.predictive import PredictiveDistribution
 from tests.models.policy_factories import make_sine_data
 
 F64 = torch.float64
@@ -153,6 +159,79 @@ def test_controller_uses_the_same_draws_as_predict(sine_bbb):
     torch.testing.assert_close(out.std, pd.std, rtol=0, atol=0)
     one = controller(x[3])  # one observation as a D vector
     torch.testing.assert_close(one.mean, out.mean[3:4], rtol=1e-12, atol=1e-12)
+
+
+def test_controller_output_passes_the_full_checks_and_overflow_is_a_clear_error(sine_bbb):
+    """The controller checks its stds with one reduction instead of PredictiveDistribution's
+    checks: what it returns must pass those checks, and a network that overflows must still be
+    a ValueError naming the non-finite std."""
+    policy, *_ = sine_bbb
+    controller = policy.controller(num_samples=16, seed=0)
+    for rows in (1, 2, 9):  # both routes of the moments (std_mean, two passes)
+        out = controller(torch.linspace(-2, 2, rows, dtype=F64)[:, None])
+        assert out.samples is None and out.mean.shape == out.std.shape == (rows, 1)
+        assert torch.isfinite(out.std).all() and (out.std >= out.epistemic_std).all()
+        checked = PredictiveDistribution(
+            mean=out.mean, std=out.std, epistemic_std=out.epistemic_std
+        )
+        torch.testing.assert_close(checked.uncertainty(), out.uncertainty(), rtol=0, atol=0)
+    for rows in ([[1e300]], [[1e300], [-1e300]], [[1e300]] * 9):
+        with pytest.raises(ValueError, match="std contains NaN or inf"):
+            controller(torch.tensor(rows, dtype=F64))
+
+
+@pytest.mark.parametrize("activation", ["relu", "tanh", "sigmoid", "elu", "gelu"])
+@pytest.mark.parametrize("hidden", [(90, 30, 10), (2, 3, 4), (7,), ()])
+@pytest.mark.parametrize("rows", [1, 3])
+def test_controller_equals_a_loop_over_draws_whatever_the_padding(activation, hidden, rows):
+    """The controller's one GEMM for the first layer and its zero-padded narrow layers give what
+    evaluating each draw on its own gives (sigmoid: a padded unit outputs 0.5, which must not
+    leak into the next layer)."""
+    g = torch.Generator().manual_seed(len(hidden) + rows)
+    sizes, num_samples = [5, *hidden, 3], 8
+    weights = [
+        (
+            torch.randn(num_samples, out, inp, generator=g, dtype=F64),
+            torch.randn(num_samples, out, generator=g, dtype=F64),
+        )
+        for inp, out in itertools.pairwise(sizes)
+    ]
+    data_x = 2 * torch.randn(50, 5, generator=g, dtype=F64) + 1
+    data_y = 3 * torch.randn(50, 3, generator=g, dtype=F64) - 2
+    x_norm = Standardizer(5, dtype=F64).fit(data_x)
+    y_norm = Standardizer(3, dtype=F64).fit(data_y)
+    noise_var = torch.tensor([0.1, 0.2, 0.3], dtype=F64)
+    controller = StackedMLPController(
+        weights,
+        activation=activation,
+        input_normalizer=x_norm,
+        output_normalizer=y_norm,
+        noise_var=noise_var,
+    )
+    x = data_x[:rows]
+    outputs = []
+    for s in range(num_samples):
+        h = x_norm.transform(x)
+        for i, (w, b) in enumerate(weights):
+            h = F.linear(h, w[s], b[s])
+            if i < len(weights) - 1:
+                h = ACTIVATIONS[activation](h)
+        outputs.append(y_norm.inverse(h))
+    f = torch.stack(outputs)
+    torch.testing.assert_close(controller.evaluate(x), f, rtol=1e-12, atol=1e-12)
+    out = controller(x)
+    torch.testing.assert_close(out.mean, f.mean(0), rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(out.epistemic_std, f.std(0, correction=0), rtol=1e-10, atol=1e-12)
+    total = (f.var(0, correction=0) + noise_var * y_norm.scale**2).sqrt()
+    torch.testing.assert_close(out.std, total, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("shape", [(1, 6), (2, 6), (3, 6), (16, 6), (5, 2, 3)])
+def test_population_moments_agree_with_numpy_on_both_routes(shape):
+    f = torch.randn(100, *shape, generator=torch.Generator().manual_seed(0), dtype=F64) * 3 + 7
+    mean, std = _mean_and_population_std(f)
+    np.testing.assert_allclose(mean.numpy(), f.numpy().mean(0), rtol=1e-12)
+    np.testing.assert_allclose(std.numpy(), f.numpy().std(0, ddof=0), rtol=1e-12)
 
 
 def test_two_policies_never_share_state():
