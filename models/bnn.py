@@ -449,11 +449,11 @@ class StackedMLPController:
     by side), every later layer a batched matmul (``torch.baddbmm`` over `S x B x H`), then mean
     and standard deviations over the `S` draws (population variance, ``ddof = 0``, as the
     original code's ``tf.nn.moments``). A hidden layer too narrow for BLAS at one row (its
-    inputs times outputs below :data:`SMALL_MATMUL_MACS`) is widened with units whose weights,
-    bias and outgoing weights are zero, so they change no output. On the control loop's one
-    observation the network measured 1.13x faster than one plain ``baddbmm`` per layer on the
-    unpadded weights (43-90-30-10-6, S = 100; ``python -m benchmarks.bench_predictive``,
-    ``bare_over_controller_network``).
+    inputs times outputs below :data:`SMALL_MATMUL_MACS`) is widened, to at most twice its
+    width, with units whose weights, bias and outgoing weights are zero, so they change no
+    output. On the control loop's one observation the network measured 1.13x faster than one
+    plain ``baddbmm`` per layer on the unpadded weights (43-90-30-10-6, S = 100; ``python -m
+    benchmarks``, figure "network only").
 
     Args:
         weights: per layer ``(W, b)``, ``W`` `S x out x in`, ``b`` `S x out`, in normalised units.
@@ -499,14 +499,19 @@ class StackedMLPController:
         in_width = width
         for index, (w, b) in enumerate(folded[1:], start=2):
             out_width = w.shape[1]
-            if index < len(folded) and in_width * out_width < SMALL_MATMUL_MACS:
-                out_width = -(-SMALL_MATMUL_MACS // in_width)
+            wide_enough = -(-SMALL_MATMUL_MACS // in_width)
+            if index < len(folded) and out_width < wide_enough <= 2 * out_width:
+                # At most doubled: padding costs compute at every batch size, the loop it
+                # avoids only at small ones.
+                out_width = wide_enough
             padded_w = w.new_zeros(num_samples, in_width, out_width)
             padded_w[:, : w.shape[2], : w.shape[1]] = w.transpose(-1, -2)
             padded_b = b.new_zeros(num_samples, 1, out_width)
             padded_b[:, 0, : b.shape[1]] = b
             self._layers.append((padded_w, padded_b))
             in_width = out_width
+        #: The widest stored layer (padding included): what one input row costs in memory.
+        self.max_width = max([width, *(w.shape[-1] for w, _ in self._layers)])
         self._activation_ = IN_PLACE_ACTIVATIONS.get(activation, ACTIVATIONS[activation])
         self._noise_std = None if noise_var is None else noise_var.sqrt() * scale_y
 
@@ -694,8 +699,7 @@ class PyroMLPPolicy(nn.Module):
                 output_normalizer=self.output_normalizer,
                 noise_var=self.noise_variance(),
             )
-            width = max(self.model.layer_sizes)
-            rows = max(1, self.max_elements_per_chunk // (num_samples * width))
+            rows = max(1, self.max_elements_per_chunk // (num_samples * evaluator.max_width))
             f = torch.cat([evaluator.evaluate(chunk) for chunk in x.split(rows)], dim=1)
             mean, std, epistemic = evaluator.summarise(f)
             noise_std = evaluator.noise_std

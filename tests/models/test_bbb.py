@@ -181,7 +181,7 @@ def test_controller_output_passes_the_full_checks_and_overflow_is_a_clear_error(
 
 
 @pytest.mark.parametrize("activation", ["relu", "tanh", "sigmoid", "elu", "gelu"])
-@pytest.mark.parametrize("hidden", [(90, 30, 10), (2, 3, 4), (7,), ()])
+@pytest.mark.parametrize("hidden", [(90, 30, 10), (20, 15, 3), (2, 3, 4), (7,), ()])
 @pytest.mark.parametrize("rows", [1, 3])
 def test_controller_equals_a_loop_over_draws_whatever_the_padding(activation, hidden, rows):
     """The controller's one GEMM for the first layer and its zero-padded narrow layers give what
@@ -208,6 +208,8 @@ def test_controller_equals_a_loop_over_draws_whatever_the_padding(activation, hi
         output_normalizer=y_norm,
         noise_var=noise_var,
     )
+    # Padding at most doubles a layer (sizes 30 x 10 and 20 x 15 are padded, 2 x 3 is not).
+    assert max(sizes[1:]) <= controller.max_width <= 2 * max(sizes[1:])
     x = data_x[:rows]
     outputs = []
     for s in range(num_samples):
