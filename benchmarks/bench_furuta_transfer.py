@@ -22,16 +22,14 @@ It prints the tables and writes JSON (``benchmarks/results/furuta_transfer.json`
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
 
 import envs  # noqa: F401  (registers the domains)
+from benchmarks.machine import describe_machine, finish_machine
 from benchmarks.timing import write_json
 from envs.demonstrations import collect_demonstrations
 from envs.furuta import FurutaDomain, compute_swing_up_success
@@ -162,14 +160,8 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(1)
     domain = FurutaDomain()
     report = {
-        "when": datetime.now(UTC).isoformat(timespec="seconds"),
         "command": "python -m benchmarks.bench_furuta_transfer " + " ".join(argv or sys.argv[1:]),
-        "machine": {
-            "platform": platform.platform(),
-            "python": sys.version.split()[0],
-            "cpus": os.cpu_count(),
-            "load_average": os.getloadavg(),
-        },
+        "machine": describe_machine(),
         "env_id": domain.env_id,
         "settings": {k: v for k, v in vars(args).items() if k != "output"},
         "tip_masses_g": [1000 * c["tip_mass"] for c in domain.family.contexts()],
@@ -194,6 +186,7 @@ def main(argv: list[str] | None = None) -> dict:
                 f"{row['context']:>8} {row['tip_mass_g']:>8.0f} {row['success_rate']:>8.2f} "
                 f"{row['mean_reward']:>9.1f} {row['mean_sigma']:>8.4f}"
             )
+    finish_machine(report["machine"])
     write_json(args.output, report, allow_nan=True)
     print(f"\nwrote {args.output}")
     return report

@@ -36,18 +36,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import platform
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import gpytorch
 import torch
 
+from benchmarks.machine import describe_machine, finish_machine
 from benchmarks.timing import RotatingTimes, command_line, time_rotating, write_json
 from inference.ensemble import DeepEnsembleFitConfig
 from inference.fit import fit
@@ -374,7 +372,7 @@ def policy_samples(family: str, info: dict[str, Any]) -> int:
 
 
 def format_table(results: dict[str, Any]) -> str:
-    lines = [f"threads={results['meta']['torch_threads']}  quick={results['meta']['quick']}"]
+    lines = [f"threads={results['machine']['torch_threads']}  quick={results['meta']['quick']}"]
     lines.append("\nExact GP marginal likelihood (6 outputs)")
     lines.append(
         f"{'n':>6} {'D':>4} {'solver':>9} {'ran':>9} {'s/step':>9} {'runs':>4} {'fit s':>8} "
@@ -441,18 +439,11 @@ def run_gp_benchmark(
             "benchmark": "bench_gp",
             "config": asdict(config),
             "quick": config == GPBenchmarkConfig.quick(),
-            "torch_threads": torch.get_num_threads(),
-            "torch": torch.__version__,
-            "gpytorch": gpytorch.__version__,
-            "python": platform.python_version(),
-            "machine": platform.machine(),
-            "processor": platform.processor() or platform.machine(),
-            "cpu_count": _cpu_count(),
-            "date_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             "problem": "six ridge functions sin(z w_a) + N(0, 0.1^2), z ~ N(0, I), x = 2 z + 1",
             "statistic": "median of repeats (alternating where compared); rows timed once say"
             ' "single run"',
-        }
+        },
+        "machine": describe_machine(),
     }
     results["exact_gp_vs_n"] = bench_exact_n(
         config.exact_sizes,
@@ -480,6 +471,7 @@ def run_gp_benchmark(
         config.large_n_repeats,
         config.controller_block_seconds,
     )
+    finish_machine(results["machine"])
     results["meta"]["total_s"] = time.perf_counter() - started
     return results
 
@@ -502,12 +494,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     write_json(args.output, results)
     print(f"\nwrote {args.output} ({results['meta']['total_s']:.0f} s)")
     return results
-
-
-def _cpu_count() -> int | None:
-    import os
-
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
 if __name__ == "__main__":

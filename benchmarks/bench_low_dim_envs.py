@@ -29,13 +29,9 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import os
-import platform
 import statistics
-import sys
 import time
 from collections.abc import Callable
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +39,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401  (registers the domains)
+from benchmarks.machine import describe_machine, finish_machine
 from benchmarks.timing import command_line, write_json
 from envs.furuta import FurutaDomain, compute_pendulum_angles, compute_swing_up_success
 from envs.rollouts import ExpertPolicy, rollout
@@ -253,21 +250,19 @@ def main(argv: list[str] | None = None) -> dict:
     step_number = 50 if args.smoke else 500 if args.quick else 3000
     report = {
         "command": command_line("python -m benchmarks.bench_low_dim_envs", argv),
-        "when": datetime.now(UTC).isoformat(timespec="seconds"),
-        "machine": {
-            "platform": platform.platform(),
-            "python": sys.version.split()[0],
-            "numpy": np.__version__,
-            "cpus": os.cpu_count(),
-            "load_average": os.getloadavg(),
-        },
+        "machine": describe_machine(),
         "sliding_block_step": bench_sliding_block_step(step_sizes, step_number, repeats),
         "rollout_overhead": bench_rollout_overhead(repeats),
         "furuta_step": bench_furuta_step(furuta_sizes, repeats),
         "furuta_expert": check_furuta_expert(furuta_episodes, args.seed),
         "sliding_block_lqr_regret": lqr_regret([1.0, 50.0, 100.0] if args.smoke else None),
     }
-    print(f"machine: {report['machine']}")
+    machine = finish_machine(report["machine"])
+    print(
+        f"machine: {machine['cpu_model']}, {machine['cpu_count']} cores, load average "
+        f"{machine['load_average_at_start'][0]:.2f} at start, "
+        f"{machine['load_average_at_end'][0]:.2f} at end"
+    )
     print("\nSliding block, batched step")
     print(f"{'B':>6} {'step (us)':>10} {'dynamics only (us)':>19}")
     for row in report["sliding_block_step"]:

@@ -27,20 +27,17 @@ Prints a table and writes JSON with its command (default ``benchmarks/results/mu
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
 from collections.abc import Callable
-from datetime import UTC, datetime
 from pathlib import Path
 
-import gymnasium as gym
 import mujoco
 import numpy as np
 import torch
 from mujoco import rollout
 
+from benchmarks.machine import describe_machine, finish_machine
 from benchmarks.timing import command_line, time_rotating, write_json
 from envs.domains import get_domain
 
@@ -157,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.rounds < 1 or args.steps < 1 or args.batch < 1:
         parser.error("--rounds, --steps and --batch must be >= 1")
     torch.set_num_threads(1)
-    load_at_start = list(os.getloadavg())
+    machine = describe_machine()
     started = time.perf_counter()
     rows = []
     for name in args.domains:
@@ -179,20 +176,11 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "benchmark": "bench_mujoco_steps",
         "command": command_line("python -m benchmarks.bench_mujoco_steps", argv),
-        "date_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "steps": args.steps,
         "batch": args.batch,
         "rounds": args.rounds,
         "statistic": f"median over {args.rounds} rotating rounds (one run of each variant each)",
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor(),
-            "cpu_count": os.cpu_count(),
-            "load_average_at_start": load_at_start,
-            "load_average_at_end": list(os.getloadavg()),
-            "torch_threads": torch.get_num_threads(),
-        },
-        "versions": {"mujoco": mujoco.__version__, "gymnasium": gym.__version__},
+        "machine": finish_machine(machine),
         "wall_time_s": time.perf_counter() - started,
         "results": rows,
     }

@@ -37,12 +37,9 @@ function (``benchmarks/run_all.py``).
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 
 import pyro
@@ -51,6 +48,7 @@ from pyro.infer import Predictive
 from torch import nn
 
 import inference  # noqa: F401  (registers the fit routines)
+from benchmarks.machine import describe_machine, finish_machine
 from benchmarks.timing import RotatingTimes, command_line, time_rotating, write_json
 from inference.fit import fit
 from inference.svi import SVIConfig, resolve_batching
@@ -324,9 +322,9 @@ def bench_svi(x_train, y_train, num_steps: int = 100) -> list[dict]:
 
 
 def format_table(results: dict) -> str:
-    timing = results["timing"]
+    timing, machine = results["timing"], results["machine"]
     lines = [
-        f"threads: {results['machine']['torch_threads']}, torch {results['machine']['torch']}; "
+        f"threads: {machine['torch_threads']}, torch {machine['versions']['torch']}; "
         f"medians over {timing['rounds']} rotating rounds of ~{1e3 * timing['block_seconds']:.0f}"
         " ms blocks; ratios: of the medians (median of the per-round ratios)"
     ]
@@ -379,17 +377,8 @@ def run_predictive_benchmark(
     start = time.time()
     results: dict = {
         "benchmark": "bench_predictive",
-        "date_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(),
-            "load_average_at_start": list(os.getloadavg()),
-            "torch": torch.__version__,
-            "pyro": pyro.__version__,
-            "torch_threads": torch.get_num_threads(),
-            "dtype": str(torch.get_default_dtype()),
-        },
+        "machine": describe_machine(),
+        "dtype": str(torch.get_default_dtype()),
         "timing": {"rounds": rounds, "block_seconds": block_seconds},
         "predictive": [],
     }
@@ -406,7 +395,7 @@ def run_predictive_benchmark(
     results["predictive"].append(bench_small_matmul(timing, num_samples))
     if include_svi:
         results["svi"] = bench_svi(x_train, y_train)
-    results["machine"]["load_average_at_end"] = list(os.getloadavg())
+    finish_machine(results["machine"])
     results["wall_time_s"] = time.time() - start
     return results
 

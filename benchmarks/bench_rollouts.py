@@ -54,7 +54,6 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +63,7 @@ import torch
 import envs  # noqa: F401  (registers the domains)
 import inference  # noqa: F401  (registers the fit routines)
 from benchmarks.bench_predictive import bare_chain
+from benchmarks.machine import describe_machine, finish_machine
 from benchmarks.timing import command_line, load_module_at, time_rotating, write_json
 from envs.contexts import Context
 from envs.demonstrations import collect_demonstrations
@@ -527,25 +527,24 @@ def run_rollout_benchmark(
     results: dict[str, Any] = {
         "benchmark": "bench_rollouts",
         "config": asdict(config),
-        "date_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-        "torch_threads": torch.get_num_threads(),
-        "load_average_at_start": list(os.getloadavg()),
+        "machine": describe_machine(),
         "cases": [],
     }
     repeats = {"sliding_block": config.sliding_block_repeats}
     repeats["half_cheetah"] = config.half_cheetah_repeats
     for case in make_cases(config):
         results["cases"].append(bench_case(case, config, repeats[case.name], baseline, log))
-    results["load_average_at_end"] = list(os.getloadavg())
+    finish_machine(results["machine"])
     results["wall_time_s"] = time.perf_counter() - started
     return results
 
 
 def format_table(results: dict[str, Any]) -> str:
+    machine = results["machine"]
     lines = [
-        f"threads {results['torch_threads']}, load average at start "
-        f"{results['load_average_at_start'][0]:.2f}, at end "
-        f"{results['load_average_at_end'][0]:.2f}",
+        f"threads {machine['torch_threads']}, load average at start "
+        f"{machine['load_average_at_start'][0]:.2f}, at end "
+        f"{machine['load_average_at_end'][0]:.2f}",
         "",
         "policy/physics: (BBB rollout - random-action rollout) / random-action rollout; same"
         " actions: against the BBB's own actions replayed open loop (the same physics)",

@@ -30,8 +30,6 @@ function (``benchmarks/run_all.py``).
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
 import time
 import types
@@ -45,6 +43,7 @@ from torch.utils import benchmark
 
 import inference  # noqa: F401  (registers the fit routines)
 from benchmarks.bench_predictive import make_windows
+from benchmarks.machine import describe_machine, finish_machine
 from benchmarks.timing import load_module_at, write_json
 from inference.fit import fit
 from inference.svi import (
@@ -247,11 +246,12 @@ def bench_full_fit(case: dict, x, y, *, seed: int = 0) -> dict:
 
 
 def format_table(results: dict) -> str:
+    machine = results["machine"]
     lines = [
-        f"threads {results['machine']['torch_threads']}, torch {results['machine']['torch']}, "
-        f"pyro {results['machine']['pyro']}, load average at start "
-        f"{results['machine']['load_average_at_start'][0]:.2f}, at end "
-        f"{results['machine']['load_average_at_end'][0]:.2f}",
+        f"threads {machine['torch_threads']}, torch {machine['versions']['torch']}, "
+        f"pyro {machine['versions']['pyro']}, load average at start "
+        f"{machine['load_average_at_start'][0]:.2f}, at end "
+        f"{machine['load_average_at_end'][0]:.2f}",
         "",
         f"{'fit (median of repeats)':<34}{'pyro steps/s':>14}{'fused steps/s':>15}"
         f"{'speed-up':>10}{'full fit pyro':>15}{'full fit fused':>16}",
@@ -336,16 +336,8 @@ def run_training_benchmark(
     start = time.time()
     results: dict = {
         "baseline_rev": baseline_rev,
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(),
-            "load_average_at_start": list(os.getloadavg()),
-            "torch": torch.__version__,
-            "pyro": pyro.__version__,
-            "torch_threads": torch.get_num_threads(),
-            "dtype": str(torch.get_default_dtype()),
-        },
+        "machine": describe_machine(),
+        "dtype": str(torch.get_default_dtype()),
         "fits": [],
         "steps": [],
     }
@@ -361,7 +353,7 @@ def run_training_benchmark(
             for case in make_cases()
             if case["family"] in full_fit_families
         ]
-    results["machine"]["load_average_at_end"] = list(os.getloadavg())
+    finish_machine(results["machine"])
     results["wall_time_s"] = time.time() - start
     return results
 

@@ -28,7 +28,8 @@ measure):
 
 Every figure in the table says what it was compared with, measured side by side in the same
 run, the ratio, and the issue's target where it states one. The JSON holds the machine (CPU
-model, cores, load average at start and end, versions, threads, git SHA, date), the settings of
+model, cores, load average at start and end, versions, threads, git SHA, date:
+:func:`benchmarks.machine.describe_machine`, as in every benchmark's own JSON), the settings of
 the mode, every section's raw results and the table's rows.
 """
 
@@ -42,7 +43,6 @@ import json
 import math
 import os
 import pkgutil
-import platform
 import statistics
 import subprocess
 import sys
@@ -55,6 +55,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from benchmarks.machine import describe_machine, finish_machine
 from benchmarks.timing import write_json
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -287,104 +288,6 @@ class BenchmarkSuiteConfig:
             ),
             sections=chosen,
         )
-
-
-# ---------------------------------------------------------------------------------------------
-# The machine
-
-
-def read_cpu_model() -> str:
-    """The CPU's ``model name`` from ``/proc/cpuinfo`` (``platform.processor()`` elsewhere)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def read_git_state() -> dict[str, Any]:
-    """HEAD's SHA and whether tracked files differ from it."""
-
-    def git(*args: str) -> str:
-        return subprocess.run(
-            ["git", *args], capture_output=True, text=True, check=True, cwd=REPO_ROOT
-        ).stdout.strip()
-
-    try:
-        return {
-            "git_sha": git("rev-parse", "HEAD"),
-            "git_tracked_changes": bool(git("status", "--porcelain", "--untracked-files=no")),
-        }
-    except (OSError, subprocess.CalledProcessError):
-        return {"git_sha": None, "git_tracked_changes": None}
-
-
-def list_busy_processes(limit: int = 6) -> list[dict[str, Any]]:
-    """The other processes using the most CPU: program and script (no further arguments), nice,
-    and ``ps``'s %CPU (the average over each process's lifetime)."""
-    try:
-        out = subprocess.run(
-            ["ps", "-eo", "pid=,ni=,pcpu=,args=", "--sort=-pcpu"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return []
-    rows = []
-    for line in out.splitlines():
-        parts = line.split(None, 3)
-        if len(parts) < 4 or int(parts[0]) == os.getpid():
-            continue
-        try:
-            cpu = float(parts[2])
-        except ValueError:
-            continue
-        if cpu < 5.0:
-            break
-        program = " ".join(parts[3].split()[:2])
-        rows.append({"program": program, "nice": parts[1], "cpu_percent_lifetime": cpu})
-        if len(rows) >= limit:
-            break
-    return rows
-
-
-def describe_machine() -> dict[str, Any]:
-    """CPU, cores, load, versions, threads, git state and date at the start of the run."""
-    import gpytorch
-    import gymnasium
-    import mujoco
-    import numpy
-    import pyro
-    import scipy
-    import torch
-
-    affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-    return {
-        "cpu_model": read_cpu_model(),
-        "cpu_count": os.cpu_count(),
-        "cpus_usable": affinity,
-        "platform": platform.platform(),
-        "load_average_at_start": list(os.getloadavg()),
-        "nice": os.nice(0),
-        "busy_processes_at_start": list_busy_processes(),
-        "python": platform.python_version(),
-        "versions": {
-            "torch": torch.__version__,
-            "numpy": numpy.__version__,
-            "mujoco": mujoco.__version__,
-            "pyro": pyro.__version__,
-            "gpytorch": gpytorch.__version__,
-            "gymnasium": gymnasium.__version__,
-            "scipy": scipy.__version__,
-        },
-        "torch_threads": torch.get_num_threads(),
-        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
-        **read_git_state(),
-        "date_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1078,8 +981,7 @@ def run_suite(
             log(traceback.format_exc())
         sections[name]["wall_time_s"] = time.perf_counter() - section_start
         log(f"[{datetime.now(UTC):%H:%M:%S}] {name} done in {sections[name]['wall_time_s']:.0f} s")
-    machine["load_average_at_end"] = list(os.getloadavg())
-    machine["busy_processes_at_end"] = list_busy_processes()
+    finish_machine(machine)
     rows = collect_rows(sections)
     summary = {
         "suite": "unsure benchmarks (issue 6)",

@@ -43,6 +43,10 @@ def test_smoke_run_writes_every_section_and_a_table(tmp_path, capsys):
     assert {"torch", "numpy", "mujoco"} <= set(machine["versions"])
     assert machine["note"] == "test run"
     assert len(machine["load_average_at_start"]) == 3
+    # Every section's own results record the machine the same way (benchmarks/machine.py).
+    for name in SECTIONS:
+        if name != "end_to_end":
+            assert set(summary["sections"][name]["result"]["machine"]) == set(machine) - {"note"}
 
     figures = summary["figures"]
     assert {"predictive", "rollouts", "training", "envs"} <= {f["section"] for f in figures}
