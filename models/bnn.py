@@ -434,10 +434,10 @@ def inverse_softplus(value: float) -> float:
 
 #: torch's CPU ``baddbmm`` multiplies matrices with fewer than this many multiply-adds each
 #: (rows x inner x columns) by an elementwise loop instead of BLAS, several times slower per
-#: multiply-add: one row through S = 100 draws of a 30 x 10 layer took 34 us, of the same layer
-#: zero-padded to 30 x 14 14 us, of a 20 x 20 one 10 us (one core; ``python -m
-#: benchmarks.bench_predictive``, case ``baddbmm_one_row``). :class:`StackedMLPController` pads
-#: hidden widths with inert units to stay above it.
+#: multiply-add: one row through S = 100 draws of a 30 x 10 layer took 32 us, of the same layer
+#: zero-padded to 30 x 14 13 us, of a 20 x 20 one 9 us (one core; ``python -m
+#: benchmarks.bench_predictive``, case ``baddbmm_one_row`` in ``benchmarks/results/
+#: predictive.json``). :class:`StackedMLPController` pads narrow hidden layers for small batches.
 SMALL_MATMUL_MACS = 400
 
 
@@ -448,12 +448,18 @@ class StackedMLPController:
     the last. The first layer of all draws is one GEMM (`B x D` times `D x S H`, the draws side
     by side), every later layer a batched matmul (``torch.baddbmm`` over `S x B x H`), then mean
     and standard deviations over the `S` draws (population variance, ``ddof = 0``, as the
-    original code's ``tf.nn.moments``). A hidden layer too narrow for BLAS at one row (its
-    inputs times outputs below :data:`SMALL_MATMUL_MACS`) is widened, to at most twice its
-    width, with units whose weights, bias and outgoing weights are zero, so they change no
-    output. On the control loop's one observation the network measured 1.13x faster than one
-    plain ``baddbmm`` per layer on the unpadded weights (43-90-30-10-6, S = 100; ``python -m
-    benchmarks``, figure "network only").
+    original code's ``tf.nn.moments``).
+
+    Narrow hidden layers: a hidden layer whose inputs times outputs is below
+    :data:`SMALL_MATMUL_MACS`, and which doubling its width at most lifts above it, is also
+    stored widened with units whose weights, bias and outgoing weights are zero. Batches small
+    enough that every such layer would run torch's elementwise loop (one row, for 43-90-30-10-6)
+    use the padded layers; larger batches the unpadded ones, where padding would only add work.
+    A padded unit changes no finite output; an activation that overflows to inf would make it
+    NaN (inf times its zero weight), so a result that is not finite is recomputed without
+    padding before it is checked. On the control loop's one observation the network measured
+    1.13x faster than one plain ``baddbmm`` per layer on the unpadded weights (43-90-30-10-6,
+    S = 100; ``python -m benchmarks``, figure "network only"). The output layer is never padded.
 
     Args:
         weights: per layer ``(W, b)``, ``W`` `S x out x in`, ``b`` `S x out`, in normalised units.
@@ -493,45 +499,40 @@ class StackedMLPController:
             b.reshape(num_samples * width).clone(),
         )
         self._first_width = width
-        # Later layers transposed for baddbmm, `S x in x out` and `S x 1 x out`, hidden widths
-        # padded with zeros (a padded unit outputs activation(0); its outgoing weights are zero).
-        self._layers: list[tuple[Tensor, Tensor]] = []
-        in_width = width
-        for index, (w, b) in enumerate(folded[1:], start=2):
-            out_width = w.shape[1]
-            wide_enough = -(-SMALL_MATMUL_MACS // in_width)
-            if index < len(folded) and out_width < wide_enough <= 2 * out_width:
-                # At most doubled: padding costs compute at every batch size, the loop it
-                # avoids only at small ones.
-                out_width = wide_enough
-            padded_w = w.new_zeros(num_samples, in_width, out_width)
-            padded_w[:, : w.shape[2], : w.shape[1]] = w.transpose(-1, -2)
-            padded_b = b.new_zeros(num_samples, 1, out_width)
-            padded_b[:, 0, : b.shape[1]] = b
-            self._layers.append((padded_w, padded_b))
-            in_width = out_width
-        #: The widest stored layer (padding included): what one input row costs in memory.
+        # Later layers transposed for baddbmm: `S x in x out` and `S x 1 x out`.
+        self._layers = [
+            (w.transpose(-1, -2).contiguous(), b.unsqueeze(-2).contiguous()) for w, b in folded[1:]
+        ]
+        self._padded_layers, narrow = _pad_narrow_layers(self._layers)
+        #: Batches of at most this many rows use the padded layers (0: none are padded).
+        self.padded_max_rows = (SMALL_MATMUL_MACS - 1) // max(narrow) if narrow else 0
+        #: The widest layer (unpadded): what one input row costs in memory per draw.
         self.max_width = max([width, *(w.shape[-1] for w, _ in self._layers)])
         self._activation_ = IN_PLACE_ACTIVATIONS.get(activation, ACTIVATIONS[activation])
         self._noise_std = None if noise_var is None else noise_var.sqrt() * scale_y
 
-    def evaluate(self, x: Tensor) -> Tensor:
+    def evaluate(self, x: Tensor, *, padded: bool | None = None) -> Tensor:
         """Noiseless outputs in action units, `S x B x A`, for validated `B x D` raw inputs.
 
-        No autograd graph is built: the weights are frozen copies that require no grad, and
-        validated inputs (:func:`~models.validation.as_tensor_2d`) are detached; cheaper than a
-        ``torch.no_grad`` context on every control step.
+        ``padded``: evaluate with the padded narrow layers (``None``: when the batch is small
+        enough for them to help, see the class docstring). No autograd graph is built: the
+        weights are frozen copies that require no grad, and validated inputs
+        (:func:`~models.validation.as_tensor_2d`) are detached; cheaper than a ``torch.no_grad``
+        context on every control step.
         """
+        rows = x.shape[0]
+        if padded is None:
+            padded = rows <= self.padded_max_rows
         w, b = self._first
         h = torch.addmm(b, x, w)
         # One row: `1 x S H` is already `S x 1 x H` in memory (one view instead of two).
         h = (
             h.view(self.num_samples, 1, self._first_width)
-            if x.shape[0] == 1
-            else h.view(x.shape[0], self.num_samples, self._first_width).transpose(0, 1)
+            if rows == 1
+            else h.view(rows, self.num_samples, self._first_width).transpose(0, 1)
         )
         act_ = self._activation_
-        for w, b in self._layers:
+        for w, b in self._padded_layers if padded else self._layers:
             h = torch.baddbmm(b, act_(h), w)
         return h
 
@@ -544,20 +545,55 @@ class StackedMLPController:
 
     @property
     def noise_std(self) -> Tensor | None:
-        """`A` observation-noise std in action units (``None``: no noise)."""
-        return self._noise_std
+        """`A` observation-noise std in action units (``None``: no noise); a copy."""
+        return None if self._noise_std is None else self._noise_std.clone()
 
     def __call__(self, inputs: Tensor) -> PredictiveDistribution:
         """Predict for `B x D` raw inputs (one observation may be a `D` vector)."""
         x = as_tensor_2d(inputs, width=self.input_dim, name="inputs", dtype=self.dtype)
-        mean, std, epistemic = self.summarise(self.evaluate(x))
-        if math.isfinite(epistemic.sum().item()):
-            # One reduction stands in for PredictiveDistribution's checks: the epistemic std is
-            # the square root of a variance (>= 0 or NaN), so a finite sum makes it and the total
-            # std (noise variance added) finite and >= 0; shapes and dtypes hold by construction.
+        padded = x.shape[0] <= self.padded_max_rows
+        mean, std, epistemic = self.summarise(self.evaluate(x, padded=padded))
+        if math.isfinite(std.sum().item()):
+            # One reduction stands in for PredictiveDistribution's checks. The std is a square
+            # root (>= 0 or NaN), or the hypot of one with a noise std (NaN or inf if either
+            # is), so a finite sum makes both stds finite and >= 0; shapes and dtypes hold by
+            # construction.
             return PredictiveDistribution._from_checked(mean, std, epistemic)
-        # NaN/inf (weights or inputs that overflow): the full checks name what is wrong.
+        if padded:
+            mean, std, epistemic = self.summarise(self.evaluate(x, padded=False))
+        # NaN/inf (weights, noise or inputs that overflow): the full checks name what is wrong.
         return PredictiveDistribution(mean=mean, std=std, epistemic_std=epistemic)
+
+
+def _pad_narrow_layers(
+    layers: list[tuple[Tensor, Tensor]],
+) -> tuple[list[tuple[Tensor, Tensor]], list[int]]:
+    """The layers (`S x in x out`, `S x 1 x out`) with narrow hidden ones zero-padded.
+
+    A hidden layer (not the last) is widened to ``ceil(SMALL_MATMUL_MACS / in)`` units when its
+    ``in x out`` is below :data:`SMALL_MATMUL_MACS` and that at most doubles it; the next
+    layer gets zero rows for the new units. Unchanged layers are the same tensors. Also returns
+    the unpadded ``in x out`` of every padded layer.
+    """
+    padded, narrow = [], []
+    extra_inputs = 0  # zero units the previous layer gained
+    for index, (w, b) in enumerate(layers):
+        num_samples, in_width, out_width = w.shape
+        new_in, new_out = in_width + extra_inputs, out_width
+        wide_enough = -(-SMALL_MATMUL_MACS // new_in)
+        if index < len(layers) - 1 and out_width < wide_enough <= 2 * out_width:
+            new_out = wide_enough
+            narrow.append(in_width * out_width)
+        if (new_in, new_out) == (in_width, out_width):
+            padded.append((w, b))
+        else:
+            padded_w = w.new_zeros(num_samples, new_in, new_out)
+            padded_w[:, :in_width, :out_width] = w
+            padded_b = b.new_zeros(num_samples, 1, new_out)
+            padded_b[..., :out_width] = b
+            padded.append((padded_w, padded_b))
+        extra_inputs = new_out - out_width
+    return padded, narrow
 
 
 #: Up to this many outputs per draw (`B x A`), ``torch.std_mean`` over the draws is faster than
@@ -569,8 +605,12 @@ _STD_MEAN_MAX_OUTPUTS = 12
 def _mean_and_population_std(f: Tensor) -> tuple[Tensor, Tensor]:
     """Mean and population std (``ddof = 0``, as ``tf.nn.moments``) over dim 0 of `S x ...`.
 
-    Both routes are accurate (Welford's update, or the mean of squared deviations from the
-    mean); which one runs depends only on the shape, so the same inputs give the same numbers.
+    Up to :data:`_STD_MEAN_MAX_OUTPUTS` outputs per draw Welford's update
+    (``torch.std_mean``), beyond it two passes (the mean, then the mean of squared deviations
+    from it), as before this split. Which runs depends only on the shape. They agree to float
+    rounding for outputs of ordinary size; two passes are less accurate when the std is a tiny
+    fraction of the mean (float32: about 4e-3 relative error at a std of 1e-6 of the mean), and
+    their sums overflow first (float32 outputs near 1e37).
     """
     if math.prod(f.shape[1:]) <= _STD_MEAN_MAX_OUTPUTS:
         std, mean = torch.std_mean(f, dim=0, correction=0)
@@ -700,7 +740,8 @@ class PyroMLPPolicy(nn.Module):
                 noise_var=self.noise_variance(),
             )
             rows = max(1, self.max_elements_per_chunk // (num_samples * evaluator.max_width))
-            f = torch.cat([evaluator.evaluate(chunk) for chunk in x.split(rows)], dim=1)
+            chunks = x.split(rows)
+            f = torch.cat([evaluator.evaluate(chunk, padded=False) for chunk in chunks], dim=1)
             mean, std, epistemic = evaluator.summarise(f)
             noise_std = evaluator.noise_std
             samples = f if noise_std is None else f + noise_std * torch.randn_like(f)

@@ -8,7 +8,7 @@ reads only this object, so a new policy family needs nothing but a ``predict`` t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 from torch import Tensor
@@ -94,18 +94,15 @@ class PredictiveDistribution:
         """Build without :meth:`__post_init__`'s checks, for producers that establish them.
 
         Only for the frozen controllers' control-loop path, whose outputs have the shape, dtype
-        and device of ``mean`` by construction and whose stds are square roots of a variance
-        they have checked to be finite (so finite and >= 0); the full checks cost about as
-        much as the rest of the controller's overhead. Everything else constructs normally.
+        and device of ``mean`` by construction and whose stds are square roots (or hypots of a
+        square root and a noise std), so >= 0 unless NaN, and which have checked the total std
+        to be finite; the full checks cost about as much as the rest of the controller's
+        overhead. Everything else constructs normally.
         """
+        given = {"mean": mean, "std": std, "epistemic_std": epistemic_std}
         pd = object.__new__(cls)
-        for name, value in (
-            ("mean", mean),
-            ("std", std),
-            ("samples", None),
-            ("epistemic_std", epistemic_std),
-        ):
-            object.__setattr__(pd, name, value)
+        for name, default in _FIELD_DEFAULTS:
+            object.__setattr__(pd, name, given.get(name, default))
         return pd
 
     @property
@@ -178,6 +175,10 @@ class PredictiveDistribution:
             samples=move(self.samples),
             epistemic_std=move(self.epistemic_std),
         )
+
+
+#: ``(name, default)`` of every field, for :meth:`PredictiveDistribution._from_checked`.
+_FIELD_DEFAULTS = tuple((field.name, field.default) for field in fields(PredictiveDistribution))
 
 
 def _check_std(name: str, value: Tensor) -> None:

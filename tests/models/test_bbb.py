@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pyro
@@ -167,17 +168,38 @@ def test_controller_output_passes_the_full_checks_and_overflow_is_a_clear_error(
     a ValueError naming the non-finite std."""
     policy, *_ = sine_bbb
     controller = policy.controller(num_samples=16, seed=0)
-    for rows in (1, 2, 9):  # both routes of the moments (std_mean, two passes)
+    # 1 output (std_mean), 13 and 40 (two passes; action_dim is 1).
+    for rows in (1, 2, 13, 40):
         out = controller(torch.linspace(-2, 2, rows, dtype=F64)[:, None])
         assert out.samples is None and out.mean.shape == out.std.shape == (rows, 1)
         assert torch.isfinite(out.std).all() and (out.std >= out.epistemic_std).all()
-        checked = PredictiveDistribution(
-            mean=out.mean, std=out.std, epistemic_std=out.epistemic_std
-        )
-        torch.testing.assert_close(checked.uncertainty(), out.uncertainty(), rtol=0, atol=0)
-    for rows in ([[1e300]], [[1e300], [-1e300]], [[1e300]] * 9):
+        PredictiveDistribution(mean=out.mean, std=out.std, epistemic_std=out.epistemic_std)
+    for rows in ([[1e300]], [[1e300], [-1e300]], [[1e300]] * 13):
         with pytest.raises(ValueError, match="std contains NaN or inf"):
             controller(torch.tensor(rows, dtype=F64))
+
+
+@pytest.mark.parametrize("noise", [math.inf, math.nan])
+@pytest.mark.parametrize("rows", [1, 13])
+def test_controller_with_a_non_finite_noise_std_raises(noise, rows):
+    """The one-reduction check is on the total std: a finite epistemic std with an inf or NaN
+    noise std must not pass (a noise scale of 1e20 in float32, or a NaN loaded from disk)."""
+    g = torch.Generator().manual_seed(0)
+    weights = [
+        (torch.randn(4, 5, 1, generator=g, dtype=F64), torch.randn(4, 5, generator=g, dtype=F64)),
+        (torch.randn(4, 1, 5, generator=g, dtype=F64), torch.randn(4, 1, generator=g, dtype=F64)),
+    ]
+    controller = StackedMLPController(
+        weights,
+        activation="relu",
+        input_normalizer=Standardizer(1, dtype=F64),
+        output_normalizer=Standardizer(1, dtype=F64),
+        noise_var=torch.tensor([noise], dtype=F64),
+    )
+    x = torch.linspace(-1, 1, rows, dtype=F64)[:, None]
+    assert torch.isfinite(controller.evaluate(x)).all()
+    with pytest.raises(ValueError, match="std contains NaN or inf"):
+        controller(x)
 
 
 @pytest.mark.parametrize("activation", ["relu", "tanh", "sigmoid", "elu", "gelu"])
@@ -208,8 +230,11 @@ def test_controller_equals_a_loop_over_draws_whatever_the_padding(activation, hi
         output_normalizer=y_norm,
         noise_var=noise_var,
     )
-    # Padding at most doubles a layer (sizes 30 x 10 and 20 x 15 are padded, 2 x 3 is not).
-    assert max(sizes[1:]) <= controller.max_width <= 2 * max(sizes[1:])
+    # 30 x 10 and 20 x 15 are padded (to 14 and 20 units), 2 x 3 is not (it would take 200).
+    padded_widths = {(90, 30, 10): [30, 14, 3], (20, 15, 3): [20, 3, 3]}
+    stored = [w.shape[-1] for w, _ in controller._padded_layers]
+    assert stored == padded_widths.get(hidden, [w.shape[1] for w, _ in weights[1:]])
+    assert controller.padded_max_rows == {(90, 30, 10): 1, (20, 15, 3): 1}.get(hidden, 0)
     x = data_x[:rows]
     outputs = []
     for s in range(num_samples):
@@ -220,12 +245,59 @@ def test_controller_equals_a_loop_over_draws_whatever_the_padding(activation, hi
                 h = ACTIVATIONS[activation](h)
         outputs.append(y_norm.inverse(h))
     f = torch.stack(outputs)
-    torch.testing.assert_close(controller.evaluate(x), f, rtol=1e-12, atol=1e-12)
+    for padded in (None, True, False):
+        torch.testing.assert_close(controller.evaluate(x, padded=padded), f, rtol=1e-12, atol=0)
     out = controller(x)
     torch.testing.assert_close(out.mean, f.mean(0), rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(out.epistemic_std, f.std(0, correction=0), rtol=1e-10, atol=1e-12)
     total = (f.var(0, correction=0) + noise_var * y_norm.scale**2).sqrt()
     torch.testing.assert_close(out.std, total, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("activation", ["relu", "elu"])
+def test_padding_never_turns_a_finite_result_non_finite(activation):
+    """A unit that overflows to +inf times a padded unit's zero weight is NaN, where the
+    unpadded network squashes it (relu(-inf) = 0, elu(-inf) = -1): the controller recomputes
+    without padding before deciding the result is not finite."""
+    g = torch.Generator().manual_seed(1)
+    sizes, num_samples = [3, 30, 10, 2], 4
+    weights = [
+        (
+            torch.randn(num_samples, out, inp, generator=g, dtype=F64),
+            torch.randn(num_samples, out, generator=g, dtype=F64),
+        )
+        for inp, out in itertools.pairwise(sizes)
+    ]
+    weights[0][0][:, :, 0] = 0.0
+    weights[0][0][:, 0, 0] = 1e10  # unit 0 of layer 1 overflows to +inf on input 1e300
+    weights[1][0][:, :, 0] = -weights[1][0][:, :, 0].abs() - 0.1  # ... and feeds -inf onwards
+    controller = StackedMLPController(
+        weights,
+        activation=activation,
+        input_normalizer=Standardizer(3, dtype=F64),
+        output_normalizer=Standardizer(2, dtype=F64),
+        noise_var=None,
+    )
+    x = torch.tensor([[1e300, 0.5, -0.2]], dtype=F64)
+    assert controller.padded_max_rows == 1
+    assert not torch.isfinite(controller.evaluate(x, padded=True)).all()
+    unpadded = controller.evaluate(x, padded=False)
+    assert torch.isfinite(unpadded).all()
+    out = controller(x)
+    torch.testing.assert_close(out.mean, unpadded.mean(0), rtol=1e-12, atol=0)
+
+
+def test_predict_in_chunks_equals_one_chunk(sine_bbb, monkeypatch):
+    """predict evaluates long inputs in chunks (the last one may be a single row)."""
+    policy, *_ = sine_bbb
+    x = torch.linspace(-2, 2, 7, dtype=F64)[:, None]
+    whole = policy.predict(x, num_samples=16, seed=3)
+    width = max(policy.model.layer_sizes)
+    monkeypatch.setattr(type(policy), "max_elements_per_chunk", 3 * 16 * width)  # 3 + 3 + 1
+    chunked = policy.predict(x, num_samples=16, seed=3)
+    for a, b in ((whole.mean, chunked.mean), (whole.std, chunked.std)):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=0)
+    torch.testing.assert_close(whole.samples, chunked.samples, rtol=1e-12, atol=0)
 
 
 @pytest.mark.parametrize("shape", [(1, 6), (2, 6), (3, 6), (16, 6), (5, 2, 3)])
