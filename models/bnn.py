@@ -45,10 +45,10 @@ from torch import Tensor, nn
 from models.io import config_from_dict, config_to_dict, dtype_from_name, dtype_to_name
 from models.normalization import Standardizer
 from models.predictive import PredictiveDistribution
+from models.standardized_policy import PolicyModule
 from models.validation import (
     as_tensor_2d,
     check_num_samples,
-    check_policy_arguments,
     check_seed,
     preserved_modes,
     seeded,
@@ -619,7 +619,7 @@ def _mean_and_population_std(f: Tensor) -> tuple[Tensor, Tensor]:
     return mean, (f - mean).square_().mean(dim=0).sqrt_()
 
 
-class PyroMLPPolicy(nn.Module):
+class PyroMLPPolicy(PolicyModule):
     """What the BBB, MC-dropout and thakur2019 policies share.
 
     Subclasses set ``config_class``, build ``self.model`` and ``self.guide`` in
@@ -634,8 +634,6 @@ class PyroMLPPolicy(nn.Module):
         dtype: ``torch.float32`` or ``torch.float64`` (``None``: torch's default dtype).
     """
 
-    kind: ClassVar[str]
-    config_class: ClassVar[type]
     #: How many rows ``predict`` evaluates at once (memory is `S x rows x width`).
     max_elements_per_chunk: ClassVar[int] = 1 << 22
 
@@ -651,22 +649,12 @@ class PyroMLPPolicy(nn.Module):
         config: Any = None,
         dtype: torch.dtype | None = None,
     ) -> None:
-        super().__init__()
-        dtype = torch.get_default_dtype() if dtype is None else dtype
-        config = check_policy_arguments(
-            type(self).__name__,
-            config=config,
-            config_class=self.config_class,
+        super().__init__(
             input_dim=input_dim,
             action_dim=action_dim,
-            dtype=dtype,
+            config=config,
+            dtype=torch.get_default_dtype() if dtype is None else dtype,
         )
-        self.config = config
-        self.input_dim = input_dim
-        self.action_dim = action_dim
-        self.dtype = dtype
-        self.input_normalizer = Standardizer(input_dim, dtype=dtype)
-        self.output_normalizer = Standardizer(action_dim, dtype=dtype)
         self.register_buffer("is_fitted", torch.tensor(False))
         self._build()
         with torch.no_grad():

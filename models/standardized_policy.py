@@ -1,9 +1,13 @@
-"""The base of the policies fitted on standardised data with a fit record (GPs, deep ensemble).
+"""The bases of the policy modules.
 
-:class:`StandardizedPolicy` holds what those policies share: the constructor checks, the input
-and output :class:`~models.normalization.Standardizer`, ``prepare_training_data`` (what
-``inference`` calls before fitting), the "not fitted" check on ``fit_record``, and the common
-part of the saved config (``models.io``).
+:class:`PolicyModule` is what every policy module shares (the Pyro MLP policies of
+``models.bnn`` too): the constructor checks, the dims, config and dtype, and the input and
+output :class:`~models.normalization.Standardizer`.
+
+:class:`StandardizedPolicy` adds what the policies fitted on standardised data with a fit record
+(GPs, deep ensemble) share: ``prepare_training_data`` (what ``inference`` calls before fitting),
+the "not fitted" check on ``fit_record``, and the common part of the saved config
+(``models.io``).
 """
 
 from __future__ import annotations
@@ -17,15 +21,13 @@ from models.io import config_from_dict, config_to_dict, dtype_from_name, dtype_t
 from models.normalization import Standardizer
 from models.validation import as_tensor_2d, check_policy_arguments, check_training_data
 
-__all__ = ["StandardizedPolicy"]
+__all__ = ["PolicyModule", "StandardizedPolicy"]
 
 
-class StandardizedPolicy(nn.Module):
-    """A policy that standardises its inputs and targets inside and records its fit.
+class PolicyModule(nn.Module):
+    """The checked constructor arguments and the standardisers every policy module holds.
 
-    Subclasses set ``config_class``, a frozen config dataclass with the boolean fields
-    ``standardize_inputs`` and ``standardize_targets``; the fitting routine sets ``fit_record``
-    (an empty record means "not fitted").
+    Subclasses set ``config_class`` (the family's frozen config dataclass).
 
     Args:
         input_dim: `D`, width of a raw input window.
@@ -53,12 +55,30 @@ class StandardizedPolicy(nn.Module):
         self._dtype = dtype
         self.input_normalizer = Standardizer(input_dim, dtype=dtype)
         self.output_normalizer = Standardizer(action_dim, dtype=dtype)
-        self.fit_record: dict[str, Any] = {}
 
     @property
     def dtype(self) -> torch.dtype:
         """The policy's floating-point dtype (fixed at construction)."""
         return self._dtype
+
+
+class StandardizedPolicy(PolicyModule):
+    """A policy that standardises its inputs and targets inside and records its fit.
+
+    Subclasses set ``config_class``, a frozen config dataclass with the boolean fields
+    ``standardize_inputs`` and ``standardize_targets``; the fitting routine sets ``fit_record``
+    (an empty record means "not fitted").
+
+    Args:
+        input_dim: `D`, width of a raw input window.
+        action_dim: `A`, number of action dimensions.
+        config: the family's config (``None``: its defaults).
+        dtype: ``torch.float32`` or ``torch.float64``.
+    """
+
+    def __init__(self, *, input_dim: int, action_dim: int, config: Any, dtype: torch.dtype) -> None:
+        super().__init__(input_dim=input_dim, action_dim=action_dim, config=config, dtype=dtype)
+        self.fit_record: dict[str, Any] = {}
 
     def prepare_training_data(
         self, inputs: Tensor | Any, targets: Tensor | Any
