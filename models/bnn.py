@@ -597,8 +597,10 @@ def _pad_narrow_layers(
 
 
 #: Up to this many outputs per draw (`B x A`), ``torch.std_mean`` over the draws is faster than
-#: two passes; beyond it much slower (one core, S = 100: 10 against 17 us at 1 x 6, 15 against
-#: 17 us at 2 x 6, 22 against 17 us at 3 x 6, 99 against 20 us at 16 x 6).
+#: two passes; beyond it much slower. One core, S = 100: 14.5 against 21.9 us at 1 x 6, 24.9
+#: against 21.3 us at 3 x 6, 112 against 23.4 us at 16 x 6, from ``python -m timeit -s "import
+#: torch; torch.set_num_threads(1); f = torch.randn(100, B, 6)" STMT`` with STMT
+#: ``torch.std_mean(f, 0, correction=0)`` or ``m = f.mean(0); (f - m).square_().mean(0).sqrt_()``.
 _STD_MEAN_MAX_OUTPUTS = 12
 
 
