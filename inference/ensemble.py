@@ -17,9 +17,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from checks import check_seed
 from inference.fit import FitResult, LossMonitor, fit
 from models.ensemble import DeepEnsemblePolicy, member_generator
-from models.validation import check_seed
 
 __all__ = ["DeepEnsembleFitConfig", "fit_deep_ensemble"]
 

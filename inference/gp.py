@@ -23,9 +23,10 @@ from linear_operator.utils.errors import NanError, NotPSDError
 from linear_operator.utils.warnings import NumericalWarning
 from torch import Tensor
 
+from checks import check_seed
 from inference.fit import FitResult, LossMonitor, NonFiniteLossError, fit
 from models.gp import ExactGPPolicy, SparseGPPolicy, record_linear_algebra
-from models.validation import check_seed, seeded
+from models.validation import seeded
 
 __all__ = [
     "ExactGPFitConfig",

@@ -47,6 +47,7 @@ from pyro import poutine
 from pyro.infer import Trace_ELBO, TraceMeanField_ELBO
 from torch import Tensor
 
+from checks import check_seed
 from inference.fit import FitResult, LossMonitor, fit
 from models.bnn import (
     ACTIVATIONS,
@@ -57,7 +58,7 @@ from models.bnn import (
     literal_values,
 )
 from models.thakur2019 import Thakur2019Policy
-from models.validation import check_seed, check_training_data, preserved_modes, seeded
+from models.validation import check_training_data, preserved_modes, seeded
 
 __all__ = [
     "FusedELBOLoss",

@@ -36,6 +36,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
+from checks import check_int, check_number, check_seed
 from envs.contexts import Context
 from envs.demonstrations import collect_demonstrations
 from envs.domains import Domain
@@ -46,7 +47,6 @@ from inference.fit import fit
 from lfd.detector import DetectorConfig, UncertaintyDetector, compute_omega
 from lfd.ledger import Ledger, RequestRecord, VisitRecord
 from models.protocol import Controller, PredictivePolicy
-from models.validation import check_int, check_number, check_seed
 
 __all__ = [
     "ActiveLearnerConfig",

@@ -28,7 +28,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from models.validation import check_int, check_number
+from checks import check_int, check_number
 
 __all__ = [
     "DetectorConfig",

@@ -42,17 +42,12 @@ from pyro import poutine
 from pyro.nn import PyroModule, PyroSample
 from torch import Tensor, nn
 
+from checks import check_num_samples, check_seed
 from models.io import config_from_dict, config_to_dict, dtype_from_name, dtype_to_name
 from models.normalization import Standardizer
 from models.predictive import PredictiveDistribution
 from models.standardized_policy import PolicyModule
-from models.validation import (
-    as_tensor_2d,
-    check_num_samples,
-    check_seed,
-    preserved_modes,
-    seeded,
-)
+from models.validation import as_tensor_2d, preserved_modes, seeded
 
 __all__ = [
     "ACTIVATIONS",

@@ -28,10 +28,11 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from checks import check_num_samples, check_seed
 from models.io import register_policy_kind
 from models.predictive import PredictiveDistribution
 from models.standardized_policy import StandardizedPolicy
-from models.validation import as_tensor_2d, check_num_samples, check_seed, seeded
+from models.validation import as_tensor_2d, seeded
 
 __all__ = [
     "DeepEnsembleConfig",

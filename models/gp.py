@@ -39,16 +39,11 @@ import torch
 from linear_operator.utils.cholesky import psd_safe_cholesky
 from torch import Tensor
 
+from checks import check_num_samples, check_seed
 from models.io import register_policy_kind
 from models.predictive import PredictiveDistribution
 from models.standardized_policy import StandardizedPolicy
-from models.validation import (
-    as_tensor_2d,
-    check_num_samples,
-    check_seed,
-    preserved_modes,
-    seeded,
-)
+from models.validation import as_tensor_2d, preserved_modes, seeded
 
 __all__ = [
     "ExactGPConfig",

@@ -8,7 +8,7 @@ import numpy as np
 import pyro
 import torch
 
-from models.validation import check_seed
+from checks import check_seed
 
 __all__ = ["seed_everything"]
 

@@ -1,9 +1,8 @@
-"""Input checks shared by every policy: clear ``ValueError`` messages for user mistakes."""
+"""Tensor input checks shared by every policy; the plain argument checks are in :mod:`checks`."""
 
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -12,13 +11,11 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from checks import check_int, check_seed
+
 __all__ = [
     "as_tensor_2d",
-    "check_int",
-    "check_num_samples",
-    "check_number",
     "check_policy_arguments",
-    "check_seed",
     "check_training_data",
     "preserved_modes",
     "seeded",
@@ -114,7 +111,8 @@ def check_policy_arguments(
 
     Raises:
         TypeError: ``config`` is not a ``config_class``.
-        ValueError: a dim is not an int >= 1, or ``dtype`` is not float32 / float64.
+        TypeError: a dim is not an int.
+        ValueError: a dim is < 1, or ``dtype`` is not float32 / float64.
     """
     config = config_class() if config is None else config
     if not isinstance(config, config_class):
@@ -123,74 +121,11 @@ def check_policy_arguments(
         raise TypeError(
             f"{owner}: config must be {article} {expected}, got {type(config).__name__}"
         )
-    for name, value in (("input_dim", input_dim), ("action_dim", action_dim)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{owner}: {name} must be an integer >= 1, got {value!r}")
+    check_int(owner, "input_dim", input_dim, minimum=1)
+    check_int(owner, "action_dim", action_dim, minimum=1)
     if dtype not in (torch.float32, torch.float64):
         raise ValueError(f"{owner}: dtype must be torch.float32 or torch.float64, got {dtype}")
     return config
-
-
-def check_int(owner: str, name: str, value: Any, *, minimum: int) -> None:
-    """Refuse anything but an integer >= ``minimum`` (bools, floats and strings included).
-
-    A wrong type is a TypeError, a value out of range a ValueError; both name the field.
-    """
-    message = f"{owner}: {name} must be an integer >= {minimum}, got {value!r}"
-    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{message} ({type(value).__name__})")
-    if value < minimum:
-        raise ValueError(message)
-
-
-def check_number(owner: str, name: str, value: Any) -> None:
-    """Refuse anything but a real number (bools and strings included), naming the field."""
-    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{owner}: {name} must be a number, got {value!r} ({type(value).__name__})")
-
-
-def check_num_samples(num_samples: int) -> int:
-    """``num_samples`` must be an integer >= 1 (a Python or NumPy integer, not a bool).
-
-    Returns it as a Python ``int``.
-    """
-    if (
-        isinstance(num_samples, bool)
-        or not isinstance(num_samples, numbers.Integral)
-        or num_samples < 1
-    ):
-        raise ValueError(f"num_samples must be an integer >= 1, got {num_samples!r}")
-    return int(num_samples)
-
-
-MAX_SEED = 2**63 - 1
-"""The largest seed accepted: torch seeds are 64-bit, and a fit derives ``seed + 1`` from one."""
-
-
-def check_seed(seed: Any, owner: str) -> int:
-    """``seed`` must be an integer in ``[0, MAX_SEED]`` (a Python or NumPy integer, not a bool).
-
-    Nothing is converted silently: ``int(1.5)`` or ``int(True)`` would run seed 1, and a
-    negative seed would only fail later, inside NumPy or torch.
-
-    Args:
-        seed: the seed to check.
-        owner: who takes it (``"BBBPolicy.predict"``), named in the message.
-
-    Returns:
-        ``seed`` as a Python ``int``.
-
-    Raises:
-        TypeError: ``seed`` is not an integer (a float, a bool, a string, ``None``, ...).
-        ValueError: ``seed`` is negative or above ``MAX_SEED``.
-    """
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-        raise TypeError(
-            f"{owner}: seed must be a non-negative integer, got {seed!r} ({type(seed).__name__})"
-        )
-    if seed < 0 or seed > MAX_SEED:
-        raise ValueError(f"{owner}: seed must be an integer in [0, 2**63 - 1], got {seed!r}")
-    return int(seed)
 
 
 @contextmanager

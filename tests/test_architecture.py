@@ -1,8 +1,8 @@
 """The import direction of the architecture page, enforced by parsing every module's imports.
 
-envs and models are leaves (they never import each other or the layers above);
-inference -> models; lfd -> models, inference, envs; studies -> everything. pandas, seaborn and
-arviz are imported only in studies/ (and notebooks).
+checks (argument checks) is imported by every layer and imports nothing of ours; envs and models
+never import each other or the layers above; inference -> models; lfd -> models, inference, envs;
+studies -> everything. pandas, seaborn and arviz are imported only in studies/ (and notebooks).
 """
 
 from __future__ import annotations
@@ -13,13 +13,15 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("models", "inference", "envs", "lfd", "studies")
+PACKAGES = ("checks", "models", "inference", "envs", "lfd", "studies")
+# ``checks`` (argument checks, standard library only) is the one module every layer may import.
 ALLOWED = {
-    "models": set(),
-    "envs": set(),
-    "inference": {"models"},
-    "lfd": {"models", "inference", "envs"},
-    "studies": {"models", "inference", "envs", "lfd"},
+    "checks": set(),
+    "models": {"checks"},
+    "envs": {"checks"},
+    "inference": {"checks", "models"},
+    "lfd": {"checks", "models", "inference", "envs"},
+    "studies": {"checks", "models", "inference", "envs", "lfd"},
 }
 STUDIES_ONLY = {"pandas", "seaborn", "arviz"}
 

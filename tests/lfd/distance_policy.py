@@ -12,9 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from checks import check_num_samples
 from inference.fit import FitResult, fit
 from models.predictive import PredictiveDistribution
-from models.validation import as_tensor_2d, check_num_samples, check_training_data
+from models.validation import as_tensor_2d, check_training_data
 
 
 @dataclass

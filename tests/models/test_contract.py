@@ -169,12 +169,14 @@ def test_bad_prediction_inputs_raise_value_error(name, inputs, message):
 
 
 @pytest.mark.parametrize("name", FAMILIES)
-@pytest.mark.parametrize("num_samples", [0, -1, 2.5])
-def test_num_samples_below_one_raises(name, num_samples):
+@pytest.mark.parametrize(
+    ("num_samples", "error"), [(0, ValueError), (-1, ValueError), (2.5, TypeError)]
+)
+def test_num_samples_below_one_or_not_an_int_raises(name, num_samples, error):
     policy = fitted(name)
-    with pytest.raises(ValueError, match="num_samples"):
+    with pytest.raises(error, match="num_samples"):
         policy.predict(query(2), num_samples=num_samples)
-    with pytest.raises(ValueError, match="num_samples"):
+    with pytest.raises(error, match="num_samples"):
         policy.controller(num_samples=num_samples, seed=0)
 
 

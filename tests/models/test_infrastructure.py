@@ -13,6 +13,7 @@ import torch
 from safetensors.torch import save_file
 from torch import nn
 
+from checks import check_num_samples, check_seed
 from inference.fit import LossMonitor, NonFiniteLossError, fit
 from models.io import (
     config_from_dict,
@@ -25,13 +26,7 @@ from models.io import (
 )
 from models.normalization import Standardizer
 from models.seeding import seed_everything
-from models.validation import (
-    as_tensor_2d,
-    check_num_samples,
-    check_seed,
-    preserved_modes,
-    seeded,
-)
+from models.validation import as_tensor_2d, preserved_modes, seeded
 from tests.models.policy_factories import POLICY_FACTORIES
 
 
@@ -67,8 +62,11 @@ def test_as_tensor_2d_messages():
         as_tensor_2d([[0.0], [float("nan")]], width=1, name="x", dtype=torch.float32)
     with pytest.raises(ValueError, match="numeric"):
         as_tensor_2d([["a"]], width=1, name="x", dtype=torch.float32)
-    for bad in (0, -3, 1.0, True, np.int64(0), "2"):
+    for bad in (0, -3, np.int64(0)):
         with pytest.raises(ValueError, match="num_samples"):
+            check_num_samples(bad)
+    for bad in (1.0, True, "2"):
+        with pytest.raises(TypeError, match="num_samples"):
             check_num_samples(bad)
 
 
