@@ -43,7 +43,7 @@ BENCH_MODULES = sorted(
     for info in pkgutil.iter_modules(benchmarks.__path__)
     if info.name.startswith("bench_")
 )
-RECORDING_MODULES = [*BENCH_MODULES, "run_all"]
+RECORDING_MODULES = [*BENCH_MODULES, "suite"]  # suite: the runner of python -m benchmarks
 
 
 @pytest.fixture(scope="module")

@@ -7,14 +7,9 @@ import math
 
 import pytest
 
-from benchmarks.run_all import (
-    SECTIONS,
-    BenchmarkSuiteConfig,
-    StudyJob,
-    discover_study_jobs,
-    main,
-    time_study_job,
-)
+from benchmarks.end_to_end import StudyJob, discover_study_jobs, time_study_job
+from benchmarks.run_all import main
+from benchmarks.suite_config import SECTIONS, BenchmarkSuiteConfig
 
 
 @pytest.mark.slow
