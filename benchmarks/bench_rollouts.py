@@ -50,6 +50,7 @@ import cProfile
 import os
 import pstats
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -281,8 +282,11 @@ class BaselineControlPath:
     @classmethod
     def load(cls, revision: str) -> BaselineControlPath:
         bnn = load_module_at(revision, "models/bnn.py")
-        active = load_module_at(revision, "lfd/active.py")
-        return cls(revision, bnn.StackedMLPController, active.make_policy_fn)
+        try:
+            adapter = load_module_at(revision, "lfd/evaluation.py")
+        except subprocess.CalledProcessError:  # a revision whose adapter is in lfd/active.py
+            adapter = load_module_at(revision, "lfd/active.py")
+        return cls(revision, bnn.StackedMLPController, adapter.make_policy_fn)
 
     def controller(self, policy: BBBPolicy, *, num_samples: int, seed: int) -> Any:
         """The revision's controller on exactly the weights ``policy.controller`` draws."""

@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import lfd.active
+import lfd.learner
 from envs.domains import get_domain
 from envs.windows import WindowConfig
 from lfd.active import (
@@ -313,14 +313,14 @@ def test_bad_input_raises_clear_errors():
 def test_demo_action_noise_gives_dart_demonstrations(monkeypatch):
     """``demo_action_noise`` reaches every request's demonstrations: noisy actions, clean labels."""
     collected = []
-    real = lfd.active.collect_demonstrations
+    real = lfd.learner.collect_demonstrations
 
     def spy(*args, **kwargs):
         episodes = real(*args, **kwargs)
         collected.append((kwargs["action_noise"], episodes))
         return episodes
 
-    monkeypatch.setattr(lfd.active, "collect_demonstrations", spy)
+    monkeypatch.setattr(lfd.learner, "collect_demonstrations", spy)
     noisy = run(AlwaysGate(), config=dataclasses.replace(CONFIG, demo_action_noise=0.3))
     assert [noise for noise, _ in collected] == [0.3, 0.3, 0.3]
     for _, episodes in collected:
@@ -343,18 +343,17 @@ def test_demo_action_noise_gives_dart_demonstrations(monkeypatch):
 
 
 def test_warm_retraining_continues_the_same_policy(monkeypatch):
-    import lfd.active
     from inference.svi import SVIConfig
     from models import BBBConfig, BBBPolicy
 
     calls = []
-    real_fit = lfd.active.fit
+    real_fit = lfd.learner.fit
 
     def spy(policy, inputs, targets, *, config, **kwargs):
         calls.append((id(policy), config.warm_start, inputs.shape[0]))
         return real_fit(policy, inputs, targets, config=config, **kwargs)
 
-    monkeypatch.setattr(lfd.active, "fit", spy)
+    monkeypatch.setattr(lfd.learner, "fit", spy)
 
     def make_bbb(input_dim, action_dim):
         return BBBPolicy(

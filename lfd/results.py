@@ -1,0 +1,50 @@
+"""What one learner run produced (:class:`LearnerResult`) and how to look up its evaluations."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from envs.rollouts import RolloutResult
+from lfd.ledger import Ledger
+from models.protocol import PredictivePolicy
+
+__all__ = ["LearnerResult"]
+
+
+@dataclass
+class LearnerResult:
+    """What one learner run produced."""
+
+    gate: str
+    sequence: list[str]
+    ledger: Ledger
+    omegas: list[float]
+    """Omega after every retraining."""
+    evaluations: list[tuple[int, int, RolloutResult]]
+    """``(position, num_requests_so_far, evaluation)`` after every request and after every
+    position, one entry per distinct ``(position, num_requests_so_far)``: a position that ends with
+    a request is not evaluated twice, and a position without a request repeats the previous
+    evaluation (the policy and the seeds are the same, so rolling out again would give the same
+    result). Every evaluation uses the same seeded episodes."""
+    policy: PredictivePolicy | None
+    trained_contexts: list[str]
+
+    def evaluation_after_requests(self, num_requests: int) -> RolloutResult:
+        """The evaluation of the policy right after its ``num_requests``-th request."""
+        for _, n, evaluation in self.evaluations:
+            if n == num_requests:
+                return evaluation
+        raise ValueError(
+            f"{self.gate}: no evaluation after {num_requests} requests (the run made "
+            f"{self.ledger.num_requests}; evaluations are off when num_eval_episodes is 0)"
+        )
+
+    def evaluation_after_position(self, position: int) -> RolloutResult:
+        """The evaluation of the policy at the end of ``position`` in the sequence."""
+        found = [evaluation for p, _, evaluation in self.evaluations if p == position]
+        if not found:
+            raise ValueError(
+                f"{self.gate}: no evaluation at position {position} (the sequence has "
+                f"{len(self.sequence)}; evaluations are off when num_eval_episodes is 0)"
+            )
+        return found[-1]
