@@ -5,8 +5,8 @@ Measures, for BBB on HalfCheetah's window-2 input (43 inputs, 6 actions; hidden 
 
 * Pyro's ``Predictive(model, guide=..., num_samples=100, parallel=True)`` and ``parallel=False``
   (the baselines a Pyro user would write),
-* the policy's frozen :class:`~models.bnn.StackedMLPController` (the control-loop path: input
-  validation, batched matmuls, mean/std over draws, a ``PredictiveDistribution``),
+* the policy's frozen :class:`~models.mlp_controller.StackedMLPController` (the control-loop
+  path: input validation, batched matmuls, mean/std over draws, a ``PredictiveDistribution``),
 * the controller's network alone (``evaluate``: one GEMM for the first layer, narrow layers
   zero-padded; no validation, no moments),
 * a bare chain of ``torch.baddbmm`` on the same stacked weights, unpadded (the issue's "bare
@@ -53,8 +53,8 @@ from benchmarks.timing import RotatingTimes, command_line, time_rotating, write_
 from inference.fit import fit
 from inference.svi import SVIConfig, resolve_batching
 from models.bbb import BBBConfig, BBBPolicy
-from models.bnn import SMALL_MATMUL_MACS
 from models.mc_dropout import MCDropoutConfig, MCDropoutPolicy
+from models.mlp_controller import SMALL_MATMUL_MACS
 from models.thakur2019 import Thakur2019Policy
 from models.validation import preserved_modes, seeded
 
@@ -188,7 +188,7 @@ def bench_bbb(
 def bench_small_matmul(timing: Timing, num_samples: int = NUM_SAMPLES) -> dict:
     """One row through a 30 x 10 layer of ``S`` draws (below :data:`SMALL_MATMUL_MACS`, where
     torch's ``baddbmm`` loops elementwise), the same layer zero-padded to 30 x 14 (as
-    :class:`~models.bnn.StackedMLPController` stores it), and a 20 x 20 one for scale."""
+    :class:`~models.mlp_controller.StackedMLPController` stores it), and a 20 x 20 one for scale."""
     g = torch.Generator().manual_seed(0)
 
     def layer(inputs: int, outputs: int):

@@ -281,12 +281,15 @@ class BaselineControlPath:
 
     @classmethod
     def load(cls, revision: str) -> BaselineControlPath:
-        bnn = load_module_at(revision, "models/bnn.py")
+        try:
+            fast_path = load_module_at(revision, "models/mlp_controller.py")
+        except subprocess.CalledProcessError:  # a revision whose controller is in models/bnn.py
+            fast_path = load_module_at(revision, "models/bnn.py")
         try:
             adapter = load_module_at(revision, "lfd/evaluation.py")
         except subprocess.CalledProcessError:  # a revision whose adapter is in lfd/active.py
             adapter = load_module_at(revision, "lfd/active.py")
-        return cls(revision, bnn.StackedMLPController, adapter.make_policy_fn)
+        return cls(revision, fast_path.StackedMLPController, adapter.make_policy_fn)
 
     def controller(self, policy: BBBPolicy, *, num_samples: int, seed: int) -> Any:
         """The revision's controller on exactly the weights ``policy.controller`` draws."""

@@ -54,8 +54,8 @@ from inference.svi import (
     resolve_batching,
 )
 from models.bbb import BBBConfig, BBBPolicy
-from models.bnn import PyroMLPPolicy
 from models.mc_dropout import MCDropoutConfig, MCDropoutPolicy
+from models.pyro_policy import PyroMLPPolicy
 from models.thakur2019 import Thakur2019Policy
 
 INPUT_DIM, ACTION_DIM, NUM_ROWS = 43, 6, 20_000

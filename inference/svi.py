@@ -54,11 +54,10 @@ from models.bnn import (
     IN_PLACE_ACTIVATIONS,
     MeanFieldNormalGuide,
     PointGuide,
-    PyroMLPPolicy,
-    literal_values,
 )
+from models.pyro_policy import PyroMLPPolicy
 from models.thakur2019 import Thakur2019Policy
-from models.validation import check_training_data, preserved_modes, seeded
+from models.validation import check_training_data, literal_values, preserved_modes, seeded
 
 __all__ = [
     "FusedELBOLoss",
@@ -260,7 +259,7 @@ class FusedELBOLoss:
       ``poutine.scale`` applies it on the Pyro path.
 
     Args:
-        policy: a BBB, MC-dropout or thakur2019 policy (a :class:`~models.bnn.PyroMLPPolicy`
+        policy: a BBB, MC-dropout or thakur2019 policy (a :class:`~models.pyro_policy.PyroMLPPolicy`
             whose guide is a :class:`~models.bnn.MeanFieldNormalGuide` or
             :class:`~models.bnn.PointGuide`).
         num_data: `N`, the number of rows of the whole data set.
@@ -540,7 +539,7 @@ def fit_svi(
     ``seed``; the global RNG is left as it was.
 
     Args:
-        policy: a :class:`~models.bnn.PyroMLPPolicy` (BBB, MC-dropout, thakur2019).
+        policy: a :class:`~models.pyro_policy.PyroMLPPolicy` (BBB, MC-dropout, thakur2019).
         inputs: `N x D` raw windows.
         targets: `N x A` raw actions.
         config: an :class:`SVIConfig` (``None``: :func:`default_svi_config`).

@@ -5,9 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-import numpy as np
-
-from checks import check_int
+from checks import check_choice, check_int, check_number
 from envs.windows import WindowConfig
 
 __all__ = ["ActiveLearnerConfig", "UncertaintyKind"]
@@ -59,16 +57,6 @@ class ActiveLearnerConfig:
         check_int("ActiveLearnerConfig", "num_eval_episodes", self.num_eval_episodes, minimum=0)
         if self.horizon is not None:
             check_int("ActiveLearnerConfig", "horizon", self.horizon, minimum=1)
-        if not isinstance(self.retrain, str) or self.retrain not in ("scratch", "warm"):
-            raise ValueError("ActiveLearnerConfig: retrain must be 'scratch' or 'warm'")
-        if not isinstance(self.uncertainty, str) or self.uncertainty not in ("total", "epistemic"):
-            raise ValueError("ActiveLearnerConfig: uncertainty must be 'total' or 'epistemic'")
-        noise = self.demo_action_noise
-        if isinstance(noise, bool) or not isinstance(noise, int | float):
-            raise TypeError(
-                f"ActiveLearnerConfig: demo_action_noise must be a number, got {noise!r}"
-            )
-        if not (np.isfinite(noise) and noise >= 0):
-            raise ValueError(
-                f"ActiveLearnerConfig: demo_action_noise must be finite and >= 0, got {noise!r}"
-            )
+        check_choice("ActiveLearnerConfig", "retrain", self.retrain, ("scratch", "warm"))
+        check_choice("ActiveLearnerConfig", "uncertainty", self.uncertainty, ("total", "epistemic"))
+        check_number("ActiveLearnerConfig", "demo_action_noise", self.demo_action_noise, minimum=0)

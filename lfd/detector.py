@@ -28,7 +28,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from checks import check_int, check_number
+from checks import check_choice, check_int, check_number
 
 __all__ = [
     "DetectorConfig",
@@ -57,15 +57,10 @@ class DetectorConfig:
     ``"max"`` (the original code)."""
 
     def __post_init__(self) -> None:
-        check_number("DetectorConfig", "c", self.c)
-        if not np.isfinite(self.c) or self.c <= 0:
-            raise ValueError(f"DetectorConfig: c must be a positive finite number, got {self.c}")
+        check_number("DetectorConfig", "c", self.c, positive=True)
         check_int("DetectorConfig", "m", self.m, minimum=1)
         check_int("DetectorConfig", "t_start", self.t_start, minimum=1)
-        if not isinstance(self.omega_rule, str) or self.omega_rule not in ("mean", "max"):
-            raise ValueError(
-                f"DetectorConfig: omega_rule must be 'mean' or 'max', got {self.omega_rule!r}"
-            )
+        check_choice("DetectorConfig", "omega_rule", self.omega_rule, ("mean", "max"))
 
 
 def compute_omega(context_uncertainties: Sequence[float], rule: OmegaRule) -> float:
@@ -79,6 +74,7 @@ def compute_omega(context_uncertainties: Sequence[float], rule: OmegaRule) -> fl
     Returns:
         Omega; 0.0 when nothing has been trained yet (so the first context is always trained).
     """
+    check_choice("compute_omega", "rule", rule, ("mean", "max"))
     values = np.asarray(context_uncertainties, dtype=np.float64)
     if values.size == 0:
         return 0.0
@@ -86,23 +82,23 @@ def compute_omega(context_uncertainties: Sequence[float], rule: OmegaRule) -> fl
         raise ValueError(
             f"compute_omega: uncertainties must be finite, non-negative, one per context: {values}"
         )
-    if rule == "mean":
-        return float(values.mean())
-    if rule == "max":
-        return float(values.max())
-    raise ValueError(f"compute_omega: rule must be 'mean' or 'max', got {rule!r}")
+    return float(values.mean() if rule == "mean" else values.max())
 
 
 def _as_omega_array(owner: str, omega: Any, size: int, per: str) -> np.ndarray:
     """Omega as ``size`` float64 values, from a scalar or exactly ``size`` values."""
-    if isinstance(omega, bool | np.bool_):
-        raise TypeError(f"{owner}: omega must be a number or an array of numbers, got {omega!r}")
+    if np.ndim(omega) == 0 and not isinstance(omega, np.ndarray):
+        return np.full(size, check_number(owner, "omega", omega, minimum=0))
     try:
+        given = np.asarray(omega)
         array = np.asarray(omega, dtype=np.float64)
     except (TypeError, ValueError):
         raise TypeError(
             f"{owner}: omega must be a number or an array of numbers, got {omega!r}"
         ) from None
+    # A bool array would pass as 0.0 and 1.0; a bool is not a number (see checks).
+    if given.dtype == bool:
+        raise TypeError(f"{owner}: omega must be a number or an array of numbers, got {omega!r}")
     if array.ndim == 0:
         return np.full(size, float(array))
     if array.shape != (size,):
@@ -228,23 +224,21 @@ def replay_detector(
     if lengths is None:
         lengths = np.full(num_episodes, num_steps)
     else:
-        given = lengths
-        lengths = np.asarray(given)
-        if lengths.shape != (num_episodes,):
+        # Item by item, on the values as given: astype(int) would truncate 2.7 to 2, and a list
+        # mixing bools and ints becomes an int array.
+        items = np.asarray(lengths, dtype=object)
+        if items.shape != (num_episodes,):
             raise ValueError(
                 f"replay_detector: lengths must be {num_episodes} values (one per trace), got "
-                f"shape {lengths.shape}"
+                f"shape {items.shape}"
             )
-        # No astype(int): it would silently truncate 2.7 to 2. A list mixing bools and ints
-        # becomes an int array, so its items are checked too.
-        if (
-            lengths.dtype == bool
-            or not np.issubdtype(lengths.dtype, np.integer)
-            or any(isinstance(x, bool | np.bool_) for x in np.asarray(given, dtype=object))
-        ):
-            raise TypeError(f"replay_detector: lengths must be integers, got {given!r}")
-    if (lengths < 0).any() or (lengths > num_steps).any():
-        raise ValueError(f"replay_detector: lengths must be B values in [0, {num_steps}]")
+        lengths = np.array(
+            [
+                check_int("replay_detector", "lengths", x, minimum=0, maximum=num_steps)
+                for x in items
+            ],
+            dtype=np.int64,
+        )
     omega = _as_omega_array("replay_detector", omega, num_episodes, "trace")
     valid = np.arange(num_steps)[None, :] < lengths[:, None]
     if not np.isfinite(traces[valid]).all():

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from checks import check_choice, check_seed
 from envs.contexts import Context
 from envs.domains import Domain
 from envs.rollouts import RolloutResult, rollout
@@ -38,6 +39,7 @@ def make_policy_fn(
     The callable maps `B x D` windows (NumPy) to actions (the predictive mean) and the per-dim
     std of the chosen kind, both `B x A` float64.
     """
+    check_choice("make_policy_fn", "uncertainty", uncertainty, ("total", "epistemic"))
 
     def act(windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         with torch.no_grad():
@@ -89,6 +91,7 @@ def evaluate_random_actions(
     env_options: dict[str, Any] | None = None,
 ) -> RolloutResult:
     """The paper's "random" baseline: uniform random actions in the env's action space."""
+    check_seed(seed, "evaluate_random_actions")
     env = domain.make_env(contexts[0], **(env_options or {}))
     low, high = env.action_space.low, env.action_space.high
     env.close()

@@ -23,7 +23,7 @@ from typing import Literal
 
 import numpy as np
 
-from checks import check_int, check_number, check_seed
+from checks import check_choice, check_int, check_number, check_seed
 from lfd.detector import DetectorConfig
 from lfd.results import LearnerResult
 
@@ -56,11 +56,7 @@ class DetectorGate:
                 f"DetectorGate: detector must be a DetectorConfig, got "
                 f"{type(self.detector).__name__}"
             )
-        if not isinstance(self.protocol, str) or self.protocol not in ("paper", "thakur2019-code"):
-            raise ValueError(
-                f"DetectorGate: protocol must be 'paper' or 'thakur2019-code', got "
-                f"{self.protocol!r}"
-            )
+        check_choice("DetectorGate", "protocol", self.protocol, ("paper", "thakur2019-code"))
         check_int(
             "DetectorGate", "max_requests_per_context", self.max_requests_per_context, minimum=1
         )
@@ -149,9 +145,7 @@ class OracleGate:
     num_episodes: int = 3
 
     def __post_init__(self) -> None:
-        check_number("OracleGate", "fraction", self.fraction)
-        if not 0 < self.fraction <= 1:
-            raise ValueError(f"OracleGate: fraction must be in (0, 1], got {self.fraction}")
+        check_number("OracleGate", "fraction", self.fraction, positive=True, maximum=1)
         check_int("OracleGate", "num_episodes", self.num_episodes, minimum=1)
 
     @property

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from checks import check_int
 from envs.rollouts import RolloutResult
 from lfd.ledger import Ledger
 from models.protocol import PredictivePolicy
@@ -31,6 +32,8 @@ class LearnerResult:
 
     def evaluation_after_requests(self, num_requests: int) -> RolloutResult:
         """The evaluation of the policy right after its ``num_requests``-th request."""
+        # A bool would find the evaluation after one request (True == 1).
+        check_int("LearnerResult", "num_requests", num_requests, minimum=0)
         for _, n, evaluation in self.evaluations:
             if n == num_requests:
                 return evaluation
@@ -41,6 +44,7 @@ class LearnerResult:
 
     def evaluation_after_position(self, position: int) -> RolloutResult:
         """The evaluation of the policy at the end of ``position`` in the sequence."""
+        check_int("LearnerResult", "position", position, minimum=0)
         found = [evaluation for p, _, evaluation in self.evaluations if p == position]
         if not found:
             raise ValueError(

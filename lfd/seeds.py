@@ -6,6 +6,8 @@ import zlib
 
 import numpy as np
 
+from checks import check_int
+
 __all__ = ["derive_seed"]
 
 
@@ -17,9 +19,5 @@ def derive_seed(*parts: int | str) -> int:
             words.append(zlib.crc32(p.encode()))
             continue
         # No int() on anything else: it would silently turn 1.5 or True into seed 1.
-        if isinstance(p, bool) or not isinstance(p, int | np.integer):
-            raise TypeError(f"derive_seed: parts must be ints or strings, got {p!r}")
-        if p < 0:
-            raise ValueError(f"derive_seed: integer parts must be >= 0, got {p}")
-        words.append(int(p))
+        words.append(check_int("derive_seed", "parts", p, minimum=0))
     return int(np.random.SeedSequence(words).generate_state(1)[0] & 0x7FFFFFFF)

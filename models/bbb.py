@@ -19,7 +19,6 @@ import torch
 from models.bnn import (
     BayesianMLP,
     MeanFieldNormalGuide,
-    PyroMLPPolicy,
     WeightSet,
     check_architecture,
     check_positive,
@@ -27,6 +26,7 @@ from models.bnn import (
     inverse_softplus,
 )
 from models.io import register_policy_kind
+from models.pyro_policy import PyroMLPPolicy
 
 __all__ = ["BBBConfig", "BBBPolicy", "bbb_paper_config"]
 

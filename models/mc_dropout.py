@@ -23,13 +23,13 @@ import torch
 from models.bnn import (
     BayesianMLP,
     PointGuide,
-    PyroMLPPolicy,
     WeightSet,
     check_architecture,
     check_positive,
     init_fan_in_uniform_,
 )
 from models.io import register_policy_kind
+from models.pyro_policy import PyroMLPPolicy
 
 __all__ = ["MCDropoutConfig", "MCDropoutPolicy"]
 

@@ -45,14 +45,14 @@ from torch import Tensor
 from models.bnn import (
     BayesianMLP,
     MeanFieldNormalGuide,
-    PyroMLPPolicy,
     WeightSet,
     check_architecture,
     check_positive,
     init_fan_in_uniform_,
-    literal_values,
 )
 from models.io import register_policy_kind
+from models.pyro_policy import PyroMLPPolicy
+from models.validation import literal_values
 
 __all__ = ["Thakur2019Config", "Thakur2019Policy"]
 

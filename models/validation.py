@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import typing
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -17,6 +18,7 @@ __all__ = [
     "as_tensor_2d",
     "check_policy_arguments",
     "check_training_data",
+    "literal_values",
     "preserved_modes",
     "seeded",
 ]
@@ -155,3 +157,9 @@ def seeded(seed: int | None, owner: str = "seeded") -> Iterator[None]:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         yield
+
+
+def literal_values(cls: type, field: str) -> tuple[Any, ...]:
+    """The allowed values of a ``Literal``-annotated dataclass field (for validation messages)."""
+    hints = typing.get_type_hints(cls)
+    return typing.get_args(hints[field])

@@ -19,11 +19,13 @@ from lfd.active import (
     OracleGate,
     ScheduleGate,
     derive_seed,
+    evaluate_random_actions,
+    make_policy_fn,
     random_request_positions,
     run_learner,
     summed_mean_reward,
 )
-from lfd.detector import DetectorConfig, UncertaintyDetector, replay_detector
+from lfd.detector import DetectorConfig, UncertaintyDetector, compute_omega, replay_detector
 from lfd.ledger import replay_visits
 from tests.lfd.distance_policy import DistancePolicy
 
@@ -116,6 +118,10 @@ def test_every_requested_policy_is_evaluated():
     assert result.evaluation_after_position(1) is result.evaluation_after_requests(4)
     with pytest.raises(ValueError, match="no evaluation after 7 requests"):
         result.evaluation_after_requests(7)
+    with pytest.raises(TypeError, match="LearnerResult: num_requests"):
+        result.evaluation_after_requests(True)
+    with pytest.raises(TypeError, match="LearnerResult: position"):
+        result.evaluation_after_position(1.0)
 
 
 def test_a_position_without_a_request_reuses_the_last_evaluation():
@@ -322,19 +328,19 @@ TRACES = np.ones((3, 4))
         pytest.param(
             lambda: replay_detector(TRACES, DetectorConfig(), omega=0.1, lengths=[2.7, 1, 1]),
             TypeError,
-            "replay_detector: lengths must be integers",
+            "replay_detector: lengths must be an integer",
             id="lengths-float",
         ),
         pytest.param(
             lambda: replay_detector(TRACES, DetectorConfig(), omega=0.1, lengths=[True, 1, 1]),
             TypeError,
-            "replay_detector: lengths must be integers",
+            "replay_detector: lengths must be an integer",
             id="lengths-bool",
         ),
         pytest.param(
             lambda: replay_detector(np.ones((1, 3)), DetectorConfig(), omega=0.1, lengths=[2.7]),
             TypeError,
-            "replay_detector: lengths must be integers",
+            "replay_detector: lengths must be an integer",
             id="lengths-one-float",
         ),
         pytest.param(
@@ -384,6 +390,80 @@ TRACES = np.ones((3, 4))
             TypeError,
             "DetectorConfig: t_start must be",
             id="t_start-float",
+        ),
+        pytest.param(
+            lambda: ActiveLearnerConfig(window=WINDOW, retrain=1),
+            TypeError,
+            "ActiveLearnerConfig: retrain must be one of",
+            id="retrain-int",
+        ),
+        pytest.param(
+            lambda: ActiveLearnerConfig(window=WINDOW, uncertainty="aleatoric"),
+            ValueError,
+            "ActiveLearnerConfig: uncertainty must be one of",
+            id="uncertainty-unknown",
+        ),
+        pytest.param(
+            lambda: ActiveLearnerConfig(window=WINDOW, demo_action_noise=True),
+            TypeError,
+            "ActiveLearnerConfig: demo_action_noise",
+            id="demo_action_noise-bool",
+        ),
+        pytest.param(
+            lambda: DetectorGate(detector=DetectorConfig(), protocol=None),
+            TypeError,
+            "DetectorGate: protocol",
+            id="protocol-none",
+        ),
+        pytest.param(
+            lambda: DetectorConfig(omega_rule=0),
+            TypeError,
+            "DetectorConfig: omega_rule",
+            id="rule-int",
+        ),
+        pytest.param(
+            lambda: OracleGate(fraction=0.0), ValueError, "OracleGate: fraction", id="fraction-zero"
+        ),
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=0.1, lengths=[5, 1, 1]),
+            ValueError,
+            r"replay_detector: lengths must be an integer in \[0, 4\]",
+            id="lengths-too-long",
+        ),
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=np.array([True, False, True])),
+            TypeError,
+            "replay_detector: omega",
+            id="omega-bool-array",
+        ),
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=-0.1),
+            ValueError,
+            "replay_detector: omega must be a number >= 0",
+            id="omega-negative",
+        ),
+        pytest.param(
+            lambda: compute_omega([0.1], None), TypeError, "compute_omega: rule", id="rule-none"
+        ),
+        pytest.param(
+            lambda: make_policy_fn(None, "aleatoric"),
+            ValueError,
+            "make_policy_fn: uncertainty must be one of",
+            id="policy-fn-uncertainty",
+        ),
+        pytest.param(
+            lambda: evaluate_random_actions(
+                DOMAIN, SEQUENCE, num_episodes=1, seed=0.5, window=WINDOW
+            ),
+            TypeError,
+            "evaluate_random_actions: seed",
+            id="random-actions-seed-float",
+        ),
+        pytest.param(
+            lambda: derive_seed(0, "fit", 2.0),
+            TypeError,
+            "derive_seed: parts must be an integer",
+            id="derive_seed-float-part",
         ),
         pytest.param(
             lambda: _bad_run(sequence=["60", "65"]),

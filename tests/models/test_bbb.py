@@ -15,7 +15,8 @@ from pyro.infer import Predictive
 from inference.fit import fit
 from inference.svi import SVIConfig
 from models.bbb import BBBConfig, BBBPolicy, bbb_paper_config
-from models.bnn import ACTIVATIONS, StackedMLPController, _mean_and_population_std
+from models.bnn import ACTIVATIONS
+from models.mlp_controller import StackedMLPController, mean_and_population_std
 from models.normalization import Standardizer
 from models.predictive import PredictiveDistribution
 from tests.models.policy_factories import make_sine_data
@@ -303,7 +304,7 @@ def test_predict_in_chunks_equals_one_chunk(sine_bbb, monkeypatch):
 @pytest.mark.parametrize("shape", [(1, 6), (2, 6), (3, 6), (16, 6), (5, 2, 3)])
 def test_population_moments_agree_with_numpy_on_both_routes(shape):
     f = torch.randn(100, *shape, generator=torch.Generator().manual_seed(0), dtype=F64) * 3 + 7
-    mean, std = _mean_and_population_std(f)
+    mean, std = mean_and_population_std(f)
     np.testing.assert_allclose(mean.numpy(), f.numpy().mean(0), rtol=1e-12)
     np.testing.assert_allclose(std.numpy(), f.numpy().std(0, ddof=0), rtol=1e-12)
 
