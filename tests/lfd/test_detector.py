@@ -1,3 +1,5 @@
+"""The uncertainty detector (lfd.detector): smoothing, firing, Omega and the offline replay."""
+
 import numpy as np
 import pytest
 
@@ -100,15 +102,106 @@ def test_replay_with_other_settings_changes_where_it_fires():
     [
         ({"c": 0.0}, ValueError, "c must be"),
         ({"c": float("inf")}, ValueError, "c must be"),
+        ({"c": "1"}, TypeError, "DetectorConfig: c must be"),
+        ({"c": None}, TypeError, "DetectorConfig: c must be"),
+        ({"c": True}, TypeError, "DetectorConfig: c must be"),
         ({"m": 0}, ValueError, "m must be"),
-        ({"m": 2.5}, TypeError, "m must be"),  # a wrong type is a TypeError
+        ({"m": 2.5}, TypeError, "m must be"),
+        ({"m": True}, TypeError, "DetectorConfig: m must be"),
         ({"t_start": 0}, ValueError, "t_start must be"),
+        ({"t_start": 1.0}, TypeError, "DetectorConfig: t_start must be"),
         ({"omega_rule": "median"}, ValueError, "omega_rule"),
+        ({"omega_rule": 0}, TypeError, "DetectorConfig: omega_rule"),
     ],
 )
-def test_config_validation(kwargs, error, message):
+def test_a_bad_setting_is_refused_naming_it(kwargs, error, message):
+    """A wrong type is a TypeError, a wrong value a ValueError; both name the field."""
     with pytest.raises(error, match=message):
         DetectorConfig(**kwargs)
+
+
+TRACES = np.ones((3, 4))
+
+
+@pytest.mark.parametrize(
+    ("make", "error", "message"),
+    [
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=0.1, lengths=[2.7, 1, 1]),
+            TypeError,
+            "replay_detector: lengths must be an integer",
+            id="lengths-float",
+        ),
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=0.1, lengths=[True, 1, 1]),
+            TypeError,
+            "replay_detector: lengths must be an integer",
+            id="lengths-bool",
+        ),
+        pytest.param(
+            lambda: replay_detector(np.ones((1, 3)), DetectorConfig(), omega=0.1, lengths=[2.7]),
+            TypeError,
+            "replay_detector: lengths must be an integer",
+            id="lengths-one-float",
+        ),
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=0.1, lengths=[5, 1, 1]),
+            ValueError,
+            r"replay_detector: lengths must be an integer in \[0, 4\]",
+            id="lengths-too-long",
+        ),
+        pytest.param(
+            lambda: replay_detector(np.zeros((0, 5)), DetectorConfig(), omega=0.1),
+            ValueError,
+            "replay_detector: traces must hold at least one trace",
+            id="zero-traces",
+        ),
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=np.array([0.1, 0.2])),
+            ValueError,
+            r"replay_detector: omega must be a scalar or 3 values \(one per trace\)",
+            id="omega-length",
+        ),
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=np.array([True, False, True])),
+            TypeError,
+            "replay_detector: omega",
+            id="omega-bool-array",
+        ),
+        pytest.param(
+            lambda: replay_detector(TRACES, DetectorConfig(), omega=-0.1),
+            ValueError,
+            "replay_detector: omega must be a number >= 0",
+            id="omega-negative",
+        ),
+        pytest.param(
+            lambda: UncertaintyDetector(DetectorConfig(), omega=[0.1, 0.2], num_episodes=3),
+            ValueError,
+            r"UncertaintyDetector: omega must be a scalar or 3 values",
+            id="detector-omega-length",
+        ),
+        pytest.param(
+            lambda: UncertaintyDetector(DetectorConfig(), omega="x"),
+            TypeError,
+            "UncertaintyDetector: omega",
+            id="detector-omega-str",
+        ),
+        pytest.param(
+            lambda: UncertaintyDetector(DetectorConfig(), omega=0.1, num_episodes=2.0),
+            TypeError,
+            "UncertaintyDetector: num_episodes",
+            id="detector-num_episodes-float",
+        ),
+        pytest.param(
+            lambda: compute_omega([0.1], None), TypeError, "compute_omega: rule", id="rule-none"
+        ),
+    ],
+)
+def test_bad_detector_and_replay_arguments_are_refused_naming_the_field(make, error, message):
+    """Refused up front, not inside NumPy (a broadcast of Omega to the wrong length, a replay of
+    zero traces) and not truncated (``lengths=[2.7]`` is not 2 steps)."""
+    with pytest.raises(error, match=message):
+        make()
 
 
 def test_bad_updates_and_replays_raise():
