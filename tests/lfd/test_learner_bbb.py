@@ -1,8 +1,8 @@
-"""Issue check: the active learner with a real BBB policy on [similar, similar, different].
+"""The active learner with a real BBB policy on the sliding block: [similar, similar, different].
 
-The active learner must request on the first and third contexts (the second is similar enough to
-the first for the detector to stay quiet), the naive learner on the first and second, and after
-two requests the active learner must do better summed over all evaluation contexts.
+The active learner requests on the first and third contexts (the second is similar enough to the
+first for the detector to stay quiet), the naive learner on the first and second, and after two
+requests the active learner does better summed over all evaluation contexts.
 """
 
 from __future__ import annotations

@@ -1,11 +1,11 @@
-"""Issue check on the Furuta pendulum: the active learner with BBB on [similar, similar, different].
+"""The active learner with a real BBB policy on the Furuta pendulum: [similar, similar, different].
 
 The sequence is tip weights 0 g, 10 g, 70 g (listed contexts "0", "1", "5"). A BBB policy that
 imitates the 0 g expert also swings up and balances the 10 g pendulum, with the same uncertainty,
 and fails on the 70 g one, with about three times the mean uncertainty
-(benchmarks/results/furuta_transfer.json). So the active learner (paper protocol) must request on
-the first and third contexts, the naive learner on the first and second, and after two requests
-the active learner must do better summed over all seven listed contexts (4 episodes each).
+(benchmarks/results/furuta_transfer.json). So the active learner (paper protocol) requests on the
+first and third contexts, the naive learner on the first and second, and after two requests the
+active learner does better summed over all seven listed contexts (4 episodes each).
 
 Detector settings, chosen from recorded traces: with these learner settings and seeds 0..4, the
 probes at positions 1 and 2 of runs whose detector never fires, replayed offline with
