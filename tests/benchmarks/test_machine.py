@@ -1,7 +1,8 @@
 """Every benchmark records the machine the same way: ``benchmarks.machine``, not a dict of its own.
 
 Runs no benchmark: it calls the recording functions directly, imports each ``bench_*`` module and
-reads its source, and feeds the table formatters a results dict of the recorded shape.
+the runner of ``python -m benchmarks`` (``benchmarks.suite``) and reads their source, and feeds the
+table formatters a results dict of the recorded shape.
 """
 
 from __future__ import annotations
