@@ -25,6 +25,7 @@ from envs.atomic import atomic_write
 from envs.contexts import Context
 from envs.domains import Domain, Expert
 from envs.episodes import Episode
+from envs.errors import LoadError
 from envs.rollouts import ExpertPolicy, rollout
 
 __all__ = [
@@ -219,46 +220,160 @@ def save_episodes_parquet(episodes: Sequence[Episode], path: str | os.PathLike) 
 
 
 def load_episodes_parquet(path: str | os.PathLike) -> list[Episode]:
-    """Read episodes written by :func:`save_episodes_parquet`."""
+    """Read episodes written by :func:`save_episodes_parquet`.
+
+    The schema and its metadata are checked (from the file's footer) before any row is read.
+
+    Raises:
+        envs.errors.LoadError: ``path`` is missing, not Parquet, not an episode file of this
+            format, or damaged (truncated pages, wrong or missing columns or column types,
+            invalid metadata, episode or step numbers out of order, NaN or inf where values
+            belong). The message names the file and what is wrong.
+    """
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"load_episodes_parquet: no such file {path}")
-    table = pq.read_table(path)
-    raw = (table.schema.metadata or {}).get(b"unsure")
-    if raw is None:
-        raise ValueError(f"load_episodes_parquet: {path} is not an unsure episode file")
-    meta = json.loads(raw)
-    if meta.get("format") != _PARQUET_FORMAT or meta.get("format_version") != _PARQUET_VERSION:
-        raise ValueError(f"load_episodes_parquet: unsupported format {meta}")
-    obs_dim, act_dim = int(meta["observation_dim"]), int(meta["action_dim"])
+        raise LoadError("load_episodes_parquet", path, "is missing (no such file)")
+    try:
+        parquet = pq.ParquetFile(path)
+        schema = parquet.schema_arrow
+    except (pa.ArrowException, OSError, ValueError) as err:
+        raise LoadError(
+            "load_episodes_parquet",
+            path,
+            f"is not a readable Parquet file ({type(err).__name__}: {err})",
+        ) from err
+    meta = _parquet_meta(path, schema)
+    obs_dim, act_dim = meta["observation_dim"], meta["action_dim"]
+    expected = _parquet_columns(obs_dim, act_dim)
+    found = [(field.name, field.type) for field in schema]
+    if found != expected:
+        wrong = sorted({name for name, _ in found} ^ {name for name, _ in expected})
+        wrong = wrong or [n for (n, t), (_, u) in zip(found, expected, strict=False) if t != u]
+        raise LoadError(
+            "load_episodes_parquet",
+            path,
+            f"does not have the columns of {obs_dim}-D observations and {act_dim}-D actions in "
+            f"order with their types (differences at {wrong[:10]})",
+        )
+    try:
+        table = parquet.read()
+    except (pa.ArrowException, OSError, ValueError) as err:
+        raise LoadError(
+            "load_episodes_parquet",
+            path,
+            f"has unreadable rows ({type(err).__name__}: {err})",
+        ) from err
+    for name in ("episode", "step", "context_id", "terminated"):
+        if table.column(name).null_count:
+            raise LoadError("load_episodes_parquet", path, f"has nulls in column {name!r}")
+    if table.num_rows == 0:
+        raise LoadError("load_episodes_parquet", path, "has no rows")
     episode = table.column("episode").to_numpy()
-    observations = np.stack(
-        [table.column(f"observation_{i}").to_numpy() for i in range(obs_dim)], axis=1
-    )
-    actions = np.stack(
-        [table.column(f"action_{j}").to_numpy(zero_copy_only=False) for j in range(act_dim)], axis=1
-    )
-    labels = np.stack(
-        [table.column(f"expert_action_{j}").to_numpy(zero_copy_only=False) for j in range(act_dim)],
-        axis=1,
-    )
-    rewards = table.column("reward").to_numpy(zero_copy_only=False)
+    step = table.column("step").to_numpy()
+    starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
+    ends = np.r_[starts[1:], len(episode)]
+    num_episodes = len(meta["has_expert_actions"])
+    if len(starts) != num_episodes or not np.array_equal(episode[starts], np.arange(len(starts))):
+        raise LoadError(
+            "load_episodes_parquet",
+            path,
+            f"does not hold episodes 0..{num_episodes - 1} in order, one block of rows each, as "
+            "its metadata lists",
+        )
+    counts = np.concatenate([np.arange(e - s) for s, e in zip(starts, ends, strict=True)])
+    if not np.array_equal(step, counts):
+        raise LoadError(
+            "load_episodes_parquet", path, "has steps that do not count 0, 1, ... in each episode"
+        )
+
+    def floats(name: str) -> np.ndarray:  # nulls (the final rows) become NaN
+        return table.column(name).to_numpy(zero_copy_only=False).astype(np.float64)
+
+    observations = np.stack([floats(f"observation_{i}") for i in range(obs_dim)], axis=1)
+    actions = np.stack([floats(f"action_{j}") for j in range(act_dim)], axis=1)
+    labels = np.stack([floats(f"expert_action_{j}") for j in range(act_dim)], axis=1)
+    rewards = floats("reward")
     context_ids = table.column("context_id").to_pylist()
     seeds = table.column("seed").to_pylist()
     terminated = table.column("terminated").to_pylist()
-    starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
-    ends = np.r_[starts[1:], len(episode)]
-    return [
-        Episode(
-            observations=observations[s:e],
-            actions=actions[s : e - 1],
-            rewards=rewards[s : e - 1],
-            context_id=context_ids[s],
-            seed=seeds[s],
-            terminated=terminated[s],
-            expert_actions=labels[s : e - 1] if meta["has_expert_actions"][i] else None,
+    episodes = []
+    for i, (s, e) in enumerate(zip(starts, ends, strict=True)):
+        try:
+            episodes.append(
+                Episode(
+                    observations=observations[s:e],
+                    actions=actions[s : e - 1],
+                    rewards=rewards[s : e - 1],
+                    context_id=context_ids[s],
+                    seed=seeds[s],
+                    terminated=terminated[s],
+                    expert_actions=labels[s : e - 1] if meta["has_expert_actions"][i] else None,
+                )
+            )
+        except ValueError as err:
+            raise LoadError(
+                "load_episodes_parquet", path, f"has an invalid episode {i} ({err})"
+            ) from err
+    return episodes
+
+
+_PARQUET_META_KEYS = {"format", "format_version", "observation_dim", "action_dim"}
+
+
+def _parquet_meta(path: Path, schema: pa.Schema) -> dict[str, Any]:
+    """The schema's ``unsure`` metadata, checked: format, version, dimensions, expert flags."""
+    raw = (schema.metadata or {}).get(b"unsure")
+    if raw is None:
+        raise LoadError("load_episodes_parquet", path, "is not an unsure episode file")
+    try:
+        meta = json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        problem = f"has invalid metadata JSON ({err})"
+        raise LoadError("load_episodes_parquet", path, problem) from err
+    keys = _PARQUET_META_KEYS | {"has_expert_actions"}
+    if not isinstance(meta, dict) or set(meta) != keys:
+        found = sorted(meta) if isinstance(meta, dict) else type(meta).__name__
+        raise LoadError(
+            "load_episodes_parquet", path, f"has metadata {found}, expected the keys {sorted(keys)}"
         )
-        for i, (s, e) in enumerate(zip(starts, ends, strict=True))
+    if meta["format"] != _PARQUET_FORMAT or meta["format_version"] != _PARQUET_VERSION:
+        raise LoadError(
+            "load_episodes_parquet",
+            path,
+            f"has unsupported format {meta['format']!r} version {meta['format_version']!r} "
+            f"(expected {_PARQUET_FORMAT!r} version {_PARQUET_VERSION})",
+        )
+    # A dimension larger than the schema's column count cannot be right: refused before any
+    # loop over the columns it names.
+    for key in ("observation_dim", "action_dim"):
+        value = meta[key]
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= len(schema):
+            raise LoadError(
+                "load_episodes_parquet",
+                path,
+                f"has metadata {key} {value!r}, not an integer in [1, {len(schema)}] (its number "
+                "of columns)",
+            )
+    flags = meta["has_expert_actions"]
+    if not isinstance(flags, list) or not all(isinstance(v, bool) for v in flags):
+        raise LoadError(
+            "load_episodes_parquet", path, "has metadata has_expert_actions that are not all bools"
+        )
+    return meta
+
+
+def _parquet_columns(obs_dim: int, act_dim: int) -> list[tuple[str, pa.DataType]]:
+    """The columns save_episodes_parquet writes, in order, with their Arrow types."""
+    return [
+        ("episode", pa.int64()),
+        ("step", pa.int64()),
+        ("context_id", pa.string()),
+        ("seed", pa.int64()),
+        ("terminated", pa.bool_()),
+        *((f"observation_{i}", pa.float64()) for i in range(obs_dim)),
+        *((f"action_{j}", pa.float64()) for j in range(act_dim)),
+        *((f"expert_action_{j}", pa.float64()) for j in range(act_dim)),
+        ("reward", pa.float64()),
     ]
 
 

@@ -18,6 +18,7 @@ state-independent standard deviation, or ``action_std`` for experts without one 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Mapping, Sequence
@@ -26,10 +27,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
+from checks import check_int, check_number
 from envs.atomic import atomic_write, atomic_write_text
 from envs.contexts import Context
+from envs.errors import LoadError
 
 __all__ = [
     "EXPERT_FORMAT_VERSION",
@@ -160,37 +164,78 @@ class MlpExpertConfig:
 
     @classmethod
     def from_json_dict(cls, data: Mapping[str, Any]) -> MlpExpertConfig:
-        """Parse a dict written by :meth:`to_json_dict`; wrong versions or fields raise."""
+        """Parse a dict written by :meth:`to_json_dict`.
+
+        Nothing is converted silently: a count must be an integer, a bound a number, a name a
+        string (or ``null`` where the field allows it).
+
+        Raises:
+            TypeError: a field has the wrong JSON type (or ``data`` is not a mapping).
+            ValueError: another format version, a missing field or a bad value.
+        """
+        owner = "expert config"
+        if not isinstance(data, Mapping):
+            raise TypeError(f"{owner}: expected a JSON object, got {type(data).__name__}")
         if data.get("format_version") != EXPERT_FORMAT_VERSION:
             raise ValueError(f"unsupported expert format version {data.get('format_version')!r}")
-        try:
-            return cls(
-                domain=str(data["domain"]),
-                context_id=str(data["context_id"]),
-                context_label=data["context_label"],
-                context_params={k: float(v) for k, v in data["context_params"].items()},
-                physics=str(data["physics"]),
-                observation_dim=int(data["observation_dim"]),
-                action_dim=int(data["action_dim"]),
-                layers=tuple(
-                    ExpertLayerConfig(
-                        weight=layer["weight"], bias=layer["bias"], activation=layer["activation"]
-                    )
-                    for layer in data["layers"]
-                ),
-                observation_mean=data["observation_mean"],
-                observation_var=data["observation_var"],
-                observation_epsilon=float(data["observation_epsilon"]),
-                observation_clip=float(data["observation_clip"]),
-                action_low=tuple(float(v) for v in data["action_low"]),
-                action_high=tuple(float(v) for v in data["action_high"]),
-                log_std=data["log_std"],
-                algorithm=str(data["algorithm"]),
-                training=dict(data.get("training", {})),
-                evaluation=dict(data.get("evaluation", {})),
-            )
-        except (KeyError, TypeError) as err:
-            raise ValueError(f"malformed expert config: {err!r}") from err
+        missing = sorted(_REQUIRED_FIELDS - set(data))
+        if missing:
+            raise ValueError(f"{owner}: missing fields {missing}")
+
+        def name(key: str, value: Any, *, optional: bool = False) -> str | None:
+            if (value is None and optional) or isinstance(value, str):
+                return value
+            kind = "a string or null" if optional else "a string"
+            raise TypeError(f"{owner}: {key} must be {kind}, got {value!r}")
+
+        def mapping(key: str, value: Any) -> Mapping[str, Any]:
+            if not isinstance(value, Mapping):
+                raise TypeError(f"{owner}: {key} must be a JSON object, got {value!r}")
+            return value
+
+        def numbers(key: str, value: Any) -> tuple[float, ...]:
+            if not isinstance(value, list):
+                raise TypeError(f"{owner}: {key} must be a list of numbers, got {value!r}")
+            return tuple(check_number(owner, key, v, finite=False) for v in value)
+
+        layers = data["layers"]
+        if not isinstance(layers, list) or not all(isinstance(v, Mapping) for v in layers):
+            raise TypeError(f"{owner}: layers must be a list of JSON objects, got {layers!r}")
+        params = mapping("context_params", data["context_params"])
+        return cls(
+            domain=name("domain", data["domain"]),
+            context_id=name("context_id", data["context_id"]),
+            context_label=name("context_label", data["context_label"], optional=True),
+            context_params={
+                name("context_params", k): check_number(owner, f"context_params[{k!r}]", v)
+                for k, v in params.items()
+            },
+            physics=name("physics", data["physics"]),
+            observation_dim=check_int(owner, "observation_dim", data["observation_dim"], minimum=1),
+            action_dim=check_int(owner, "action_dim", data["action_dim"], minimum=1),
+            layers=tuple(
+                ExpertLayerConfig(
+                    weight=name("layer weight", layer.get("weight")),
+                    bias=name("layer bias", layer.get("bias"), optional=True),
+                    activation=name("layer activation", layer.get("activation")),
+                )
+                for layer in layers
+            ),
+            observation_mean=name("observation_mean", data["observation_mean"], optional=True),
+            observation_var=name("observation_var", data["observation_var"], optional=True),
+            observation_epsilon=check_number(
+                owner, "observation_epsilon", data["observation_epsilon"], minimum=0.0
+            ),
+            observation_clip=check_number(
+                owner, "observation_clip", data["observation_clip"], positive=True, finite=False
+            ),
+            action_low=numbers("action_low", data["action_low"]),
+            action_high=numbers("action_high", data["action_high"]),
+            log_std=name("log_std", data["log_std"], optional=True),
+            algorithm=name("algorithm", data["algorithm"]),
+            training=dict(mapping("training", data.get("training", {}))),
+            evaluation=dict(mapping("evaluation", data.get("evaluation", {}))),
+        )
 
     @property
     def context(self) -> Context:
@@ -345,16 +390,41 @@ def load_expert(
         clip_actions: clip actions to the action bounds (SB3's convention; MuJoCo also clamps
             ``ctrl``, but the control cost sees the unclipped action).
         time_feature: observations carry a trailing time-feature column, which is dropped.
+
+    Raises:
+        envs.errors.LoadError: a file is missing or damaged: the JSON is invalid or not an
+            expert config of this version (missing fields, wrong types or values), the weights
+            are not a readable safetensors file, or their names, dtypes, shapes or values
+            (NaN, inf) do not fit the config. The message names the file and what is wrong.
+        ValueError: the keyword arguments do not fit the expert (``action_std`` for a
+            deterministic one, a stochastic one without a std).
     """
     path = Path(path)
     json_path = path.with_suffix(".json")
     weights_path = path.with_suffix(".safetensors")
-    if not json_path.is_file() or not weights_path.is_file():
-        raise ValueError(
-            f"load_expert: need {json_path.name} and {weights_path.name} in {path.parent}"
-        )
-    config = MlpExpertConfig.from_json_dict(json.loads(json_path.read_text()))
-    tensors = load_file(weights_path)
+    for needed in (json_path, weights_path):
+        if not needed.is_file():
+            raise LoadError(
+                "load_expert",
+                needed,
+                f"is missing (no such file; an expert needs {json_path.name} and {weights_path.name})",
+            )
+    config = _read_expert_config(json_path)
+    try:
+        tensors = load_file(weights_path)
+    except (SafetensorError, OSError, ValueError, TypeError, KeyError) as err:
+        raise LoadError(
+            "load_expert",
+            weights_path,
+            f"is not a readable safetensors file ({type(err).__name__}: {err})",
+        ) from err
+    _check_expert_tensors(weights_path, config, tensors)
+    try:
+        MlpExpert(config, tensors)  # the layer shapes and the context against the config
+    except (ValueError, TypeError, KeyError) as err:
+        raise LoadError(
+            "load_expert", weights_path, f"does not fit its config {json_path.name} ({err})"
+        ) from err
     return MlpExpert(
         config,
         tensors,
@@ -364,6 +434,57 @@ def load_expert(
         clip_actions=clip_actions,
         time_feature=time_feature,
     )
+
+
+_REQUIRED_FIELDS = frozenset(
+    f.name for f in dataclasses.fields(MlpExpertConfig) if f.name not in ("training", "evaluation")
+) | {"format_version"}
+
+
+def _read_expert_config(json_path: Path) -> MlpExpertConfig:
+    """The config in ``json_path``, any damage as a :class:`~envs.errors.LoadError`."""
+    try:
+        data = json.loads(json_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise LoadError("load_expert", json_path, f"is not valid JSON ({err})") from err
+    try:
+        return MlpExpertConfig.from_json_dict(data)
+    except (TypeError, ValueError) as err:
+        raise LoadError("load_expert", json_path, f"is not a valid expert config ({err})") from err
+
+
+def _check_expert_tensors(
+    weights_path: Path, config: MlpExpertConfig, tensors: Mapping[str, np.ndarray]
+) -> None:
+    """The weights hold exactly the tensors the config names, floating-point and finite, and
+    the normalisation and log-std vectors have their dimension (the layers are checked by
+    :class:`MlpExpert`)."""
+    vectors = {
+        config.observation_mean: config.observation_dim,
+        config.observation_var: config.observation_dim,
+        config.log_std: config.action_dim,
+    }
+    named = {layer.weight for layer in config.layers} | {layer.bias for layer in config.layers}
+    named = (named | set(vectors)) - {None}
+    if set(tensors) != named:
+        raise LoadError(
+            "load_expert",
+            weights_path,
+            f"holds the tensors {sorted(tensors)}, its config names {sorted(named)}",
+        )
+    for tensor_name, value in tensors.items():
+        if value.dtype.kind != "f":
+            problem = f"holds {tensor_name} as {value.dtype}, not floating-point"
+            raise LoadError("load_expert", weights_path, problem)
+        if not np.isfinite(value).all():
+            raise LoadError("load_expert", weights_path, f"holds NaN or inf in {tensor_name}")
+    for tensor_name, size in vectors.items():
+        if tensor_name is not None and tensors[tensor_name].shape != (size,):
+            raise LoadError(
+                "load_expert",
+                weights_path,
+                f"holds {tensor_name} of shape {tensors[tensor_name].shape}, expected ({size},)",
+            )
 
 
 def list_expert_paths(domain: str, directory: str | os.PathLike | None = None) -> list[Path]:
@@ -384,7 +505,7 @@ def find_expert_path(
     """The JSON config of the expert trained on ``context`` (matched by :attr:`Context.id`)."""
     available = []
     for path in list_expert_paths(domain, directory):
-        context_id = json.loads(path.read_text()).get("context_id")
+        context_id = _read_expert_config(path).context_id
         if context_id == context.id:
             return path
         available.append(path.stem)
