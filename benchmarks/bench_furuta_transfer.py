@@ -10,8 +10,8 @@ Two measurements over the listed contexts of ``unsure/Furuta-v1`` (not a timed t
    evaluated with its predictive mean on every listed context: success rate, mean episode reward
    and mean ``sigma_t`` (epistemic std, the quantity the detector of ``lfd`` watches).
 
-Run (about 5 minutes on the shared, loaded 2-core machine with the defaults, which are what
-``benchmarks/results/furuta_transfer.json`` holds):
+Run (the defaults are what ``benchmarks/results/furuta_transfer.json`` holds, with the run's wall
+time):
 
     nice -n 5 .venv/bin/python -m benchmarks.bench_furuta_transfer
     nice -n 5 .venv/bin/python -m benchmarks.bench_furuta_transfer --train 0 6 --action-noise 0.5
@@ -141,8 +141,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--train", nargs="+", default=["0", "2", "3", "5", "6"], help="labels")
     parser.add_argument("--num-demos", type=int, default=40)
-    # 0.2 of the +-48 V range is about 10 V of noise. With 0.5 (24 V) the policy imitating 100 g
-    # swung up none of 4 episodes on its own context (one trial, 40 demonstrations).
+    # 0.2 of the +-48 V range is about 10 V of noise: enough for the demonstrations to visit the
+    # states a slightly wrong learner reaches. Much more noise can leave the heavy-tip policies
+    # unable to swing up even on their own context (``--action-noise 0.5`` measures it).
     parser.add_argument("--action-noise", type=float, default=0.2, help="DART noise std")
     parser.add_argument("--window", type=int, default=2)
     parser.add_argument("--hidden", type=int, nargs="+", default=[128, 128])

@@ -1,4 +1,4 @@
-"""Benchmark of the GP policies and the deep-ensemble controller (issue 6 part; not a timed test).
+"""Benchmark of the GP policies and the deep-ensemble controller (not a timed test).
 
 What it measures, on a synthetic HalfCheetah-sized problem (window-2 inputs: 43, actions: 6)
 unless stated otherwise, each number the median of repeats:
@@ -21,8 +21,8 @@ here: those are timed ``large_n_repeats`` times (3 by default, alternating), wit
 (the cost is the O(A n^3) algebra, not a first-call effect). Every row records its repeats; a
 row timed once says ``"statistic": "single run"``.
 
-Run (the full run takes about 25 minutes of wall time on a shared, loaded 2-core machine,
-``--quick`` about 2):
+Run (the full sizes take much longer than ``--quick``; the JSON records the wall time of the
+run):
 
     nice -n 10 .venv/bin/python -m benchmarks.bench_gp --threads 1
     nice -n 10 .venv/bin/python -m benchmarks.bench_gp --quick
@@ -342,7 +342,8 @@ def bench_controllers(
         row = {"family": family, **info, "num_samples": controller.num_samples}
         row["setup_s"] = setup
         # GPyTorch's predict re-factorises the training covariance every call: from large_n
-        # points a call takes tens of seconds, so fewer rounds and no warm-up for it.
+        # points each call is a whole O(n^3) factorisation (the table shows its time), so fewer
+        # rounds and no warm-up for it.
         big = family == "exact_gp" and info["n"] >= large_n
         rounds = large_n_repeats if big else repeats
         times = time_rotating(

@@ -1,4 +1,4 @@
-"""Benchmark and large checks of the low-dimensional domains (issue 3; not a timed test).
+"""Benchmark and large checks of the low-dimensional domains (not a timed test).
 
 What it measures (each timing the median of repeats, in one process):
 

@@ -25,8 +25,8 @@ block of calls of about ``--block-seconds`` (the number of calls calibrated per 
 warm-up; one call where a call is slower than a block), the order rotating between rounds; every
 number is the median over ``--rounds`` rounds of the seconds per call, and every ratio is
 reported as the ratio of the medians and as the median of the per-round ratios.
-``torch.set_num_threads(1)``. Targets (issue 6): the controller at least 50x faster than
-``Predictive(parallel=True)`` and within 3x of the bare matmuls.
+``torch.set_num_threads(1)``. Targets (``benchmarks/README.md``): the controller at least 50x
+faster than ``Predictive(parallel=True)`` and within 3x of the bare matmuls.
 
 Usage: ``.venv/bin/python -m benchmarks.bench_predictive [--output PATH] [--rounds R]
 [--block-seconds S] [--skip-svi]``; writes a table to stdout and JSON (with the command) to

@@ -107,8 +107,8 @@ class RolloutBenchmarkConfig:
     """Timed rollouts per variant for the sliding block."""
     half_cheetah_repeats: int = 15
     """Timed rollouts per variant for HalfCheetah. The policy's share is a difference of two
-    wall times, so single repeats scatter widely (0.5x to 1.4x the physics in runs of 5 here):
-    15 keep the median steady (about 50 s)."""
+    wall times, so single repeats scatter widely on a shared machine and the ratio is a median
+    over many (the JSON of ``python -m benchmarks.bench_rollouts`` keeps every repeat)."""
     min_run_time: float = 1.0
     """Seconds per callable of the per-call timings, split into rotating rounds of blocks of
     about 40 ms (:func:`benchmarks.timing.time_rotating`; at least 3 rounds)."""

@@ -38,11 +38,11 @@ class StudyJob:
 def discover_study_jobs(profiles: Sequence[str], *, package: str = "studies") -> list[StudyJob]:
     """The ``profiles`` of every study module in ``package`` that declares them.
 
-    The convention (``shared/design/architecture.md``, section 5): a study module declares a
-    module-level mapping ``PROFILES`` from profile name (``"smoke"``, ``"default"``, ``"paper"``)
-    to its config, and its CLI (``python -m studies.<name>``) takes ``--profile NAME``. Modules
-    without ``PROFILES`` (such as the quickstart) are not studies and are skipped; the main job
-    is timed separately. No study declares profiles yet, so for now this finds nothing.
+    The convention of the studies: a study module declares a module-level mapping ``PROFILES`` from
+    profile name (``"smoke"``, ``"default"``, ``"paper"``) to its config, and its CLI (``python -m
+    studies.<name>``) takes ``--profile NAME``. Modules without ``PROFILES`` (such as the
+    quickstart) are not studies and are skipped; the main job is timed separately. No study declares
+    profiles yet, so for now this finds nothing.
     """
     root = importlib.import_module(package)
     jobs = []

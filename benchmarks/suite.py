@@ -76,7 +76,7 @@ def run_suite(
     finish_machine(machine)
     rows = collect_rows(sections)
     summary = {
-        "suite": "unsure benchmarks (issue 6)",
+        "suite": "unsure benchmarks",
         "mode": config.mode,
         "command": command,
         "machine": machine,

@@ -126,10 +126,10 @@ class BenchmarkSuiteConfig:
                 predictive=PredictiveSectionConfig(),
                 rollouts=RolloutBenchmarkConfig(),
                 training=TrainingSectionConfig(),
-                # bench_gp's own full run takes ~25 minutes; the same sizes with fewer repeats,
-                # whole fits only at n = 500 and 60 sparse steps keep this section at 7-12
-                # (most of it the 3 alternating Cholesky/CG steps and 3 GPyTorch predicts at
-                # n = 5,000: large_n_repeats, not cut, as the README quotes those ratios).
+                # bench_gp's own full sizes with fewer repeats, whole fits only at n = 500 and
+                # 60 sparse steps, to keep the section short; the alternating Cholesky/CG steps
+                # and GPyTorch predicts at n = 5,000 (large_n_repeats) are not cut, since the
+                # README quotes those ratios. The summary records each section's wall_time_s.
                 gp=GPBenchmarkConfig(
                     converge_max_n=500,
                     sparse_steps=60,

@@ -1,14 +1,14 @@
 """Helpers shared by the benchmarks: rotating rounds, the command line, JSON out, old revisions.
 
-Issue 6 asks for ratios measured side by side, as medians of repeated measurements. Timing each
-variant in its own back-to-back block lets machine load that comes and goes (this is a shared
-machine) fall on one variant and not the other, so the benchmarks time in **rotating rounds**
-(:func:`time_rotating`): every round times each variant once, as one block of calls (a number of
-calls chosen per variant so that a block takes about ``block_seconds``), the order rotating from
-round to round so that no variant always runs first; ``rounds`` rounds; per variant the median
-over rounds of the seconds per call. A ratio is reported both as the ratio of the two medians and
-as the median of the per-round ratios (:meth:`RotatingTimes.ratio`): the two agree when the load
-is steady, and the second is the steadier under load that changes between rounds.
+A ratio means much only when its two sides are measured side by side, as medians of repeated
+measurements. Timing each variant in its own back-to-back block lets machine load that comes and
+goes (this is a shared machine) fall on one variant and not the other, so the benchmarks time in
+**rotating rounds** (:func:`time_rotating`): every round times each variant once, as one block of
+calls (a number of calls chosen per variant so that a block takes about ``block_seconds``), the
+order rotating from round to round so that no variant always runs first; ``rounds`` rounds; per
+variant the median over rounds of the seconds per call. A ratio is reported both as the ratio of the
+two medians and as the median of the per-round ratios (:meth:`RotatingTimes.ratio`): the two agree
+when the load is steady, and the second is the steadier under load that changes between rounds.
 """
 
 from __future__ import annotations

@@ -7,7 +7,8 @@ declares the policy *not confident* when the smoothed value reaches ``c * Omega`
 average (the paper) or the maximum (the original code) of the policy's mean uncertainty on the
 contexts trained on so far; it starts at 0, so the first context is always trained.
 
-Conventions, matching the original ``Detector.py`` (facts file section 5):
+Conventions, matching ``Detector.py`` of the original code (Thakur et al., ICRA 2019:
+https://github.com/sanjaythakur/Uncertainty-aware-Imitation-Learning-on-Multiple-Tasks-using-Bayesian-Neural-Networks):
 
 * ``t`` counts the sigma values seen in the episode, the current one included (1-based). While
   ``t < m`` the smoothed value is the mean of the ``t`` values seen so far.

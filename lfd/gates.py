@@ -172,7 +172,8 @@ def random_request_positions(
     check_seed(seed, "random_request_positions")
     rng = np.random.default_rng(seed)
     distinct = min(num_requests, num_positions)
-    # Drawn first and alone, so budgets within one request per position keep their old draws.
+    # Drawn first and alone, so a budget within one request per position gets the same positions
+    # from a seed however the budgets beyond it draw their repeats.
     rest = rng.choice(np.arange(1, num_positions), size=distinct - 1, replace=False)
     extra = rng.integers(0, num_positions, size=num_requests - distinct)
     return tuple(sorted([0, *(int(p) for p in rest), *(int(p) for p in extra)]))

@@ -83,13 +83,15 @@ def run_learner(
         config: the shared learner settings.
         seed: the run's seed; every demonstration, fit, probe and evaluation seed derives from it.
         eval_contexts: contexts evaluated after every request and position (default: all
-            listed contexts of the domain, ``domain.family.contexts()``, as issue 5 asks). Those
-            are 100 masses for the sliding block (1..100, 20-step episodes: cheap), 7 tip weights
-            for the Furuta pendulum (400 steps), and 20 contexts each for HalfCheetah and Swimmer
-            (1000 steps: at the ~3 HalfCheetah episodes/s measured with BBB in the loop, one
-            evaluation of 20 x ``num_eval_episodes`` episodes takes about 30 s at the default 5,
-            and a run makes one per position and per request). The original code validated on
-            the MuJoCo contexts 0..9 only (``domain.family.contexts()[:10]``).
+            listed contexts of the domain, ``domain.family.contexts()``, so that the paper's
+            summed reward covers every context the domain lists). Those are 100 masses for the
+            sliding block (1..100, 20-step episodes: cheap), 7 tip weights for the Furuta
+            pendulum (400 steps), and 20 contexts each for HalfCheetah and Swimmer (1000 steps:
+            there the evaluations, 20 x ``num_eval_episodes`` episodes once per position and per
+            request, dominate a run; ``python -m benchmarks.bench_rollouts`` measures the episode
+            rate with a BBB in the loop, and fewer contexts or ``num_eval_episodes`` cut it). The
+            original code validated on the MuJoCo contexts 0..9 only
+            (``domain.family.contexts()[:10]``).
 
     Returns:
         A :class:`LearnerResult` with the ledger, Omegas, evaluations and the final policy.
