@@ -13,7 +13,7 @@ setup: $(STAMP)
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[test,notebooks,experts,datasets]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[test,notebooks,experts,datasets,distributed]"
 	touch $(STAMP)
 
 run: setup

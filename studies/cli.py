@@ -1,0 +1,280 @@
+"""``python -m studies`` (and the ``unsure`` console script): list, describe, run, schemas, report.
+
+Every argument is checked before any work starts; a user mistake exits with status 2 and one
+line on stderr, with nothing written. Heavy modules (the studies, torch) are imported only after
+parsing, so ``--help`` answers at once.
+
+Exit status: 0 done; 1 some trials failed (named in the last line); 2 a usage error; 3 stopped by
+``--max-minutes`` with trials left (rerun the same command to resume); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
+
+from studies.registry import STUDIES, get_study, list_studies
+
+PROG = "python -m studies"
+MAX_SEED = 2**63 - 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+class _UsageError(Exception):
+    """A user mistake found after parsing (exit 2, one line)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (its default prints the usage block first)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer seed, got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"a seed must be in [0, 2**63 - 1], got {text!r}")
+    return value
+
+
+def _minutes(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of minutes, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number of minutes, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    names = list_studies()
+    parser = _Parser(prog=PROG, description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    commands.add_parser("list", help="list the studies")
+
+    describe = commands.add_parser("describe", help="a study's config fields and profiles")
+    describe.add_argument("study", choices=names, metavar="STUDY", help=", ".join(names))
+
+    run = commands.add_parser(
+        "run",
+        help="run, resume or extend a study",
+        description="Run a study: profile, then --config, then --set overrides, then --seed.",
+    )
+    run.add_argument("study", choices=names, metavar="STUDY", help=", ".join(names))
+    run.add_argument("--profile", default="default", help="smoke, default or paper (default)")
+    run.add_argument("--config", type=Path, metavar="FILE.toml", help="TOML file of overrides")
+    run.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a field (dotted key, TOML value: --set train.contexts=[65]); repeatable",
+    )
+    run.add_argument("--seed", type=_seed, help="the run seed (same as --set seed=N)")
+    run.add_argument(
+        "--out", type=Path, metavar="DIR", help="run directory (default: reports/runs/...)"
+    )
+    engine = run.add_mutually_exclusive_group()
+    engine.add_argument(
+        "--workers", type=_positive_int, default=1, help="local worker processes (1: this process)"
+    )
+    engine.add_argument(
+        "--cluster", metavar="ADDR", help="Dask: local:N (a new LocalCluster) or tcp://HOST:PORT"
+    )
+    run.add_argument(
+        "--max-minutes",
+        type=_minutes,
+        metavar="M",
+        help="submit no new trials after M minutes (trials in flight finish); rerun to resume",
+    )
+    cache = run.add_mutually_exclusive_group()
+    cache.add_argument(
+        "--cache-dir",
+        type=Path,
+        metavar="DIR",
+        help="content cache (default: $UNSURE_CACHE_DIR or reports/cache)",
+    )
+    cache.add_argument("--no-cache", action="store_true", help="compute every intermediate result")
+    run.add_argument(
+        "--no-progress", action="store_true", help="a plain line per trial, even on a terminal"
+    )
+
+    schemas = commands.add_parser("schemas", help="the tidy tables' schemas as Markdown")
+    schemas.add_argument("study", nargs="?", choices=names, metavar="STUDY", help=", ".join(names))
+
+    report = commands.add_parser("report", help="summarise a run directory")
+    report.add_argument("run_dir", type=Path, metavar="RUN_DIR")
+    return parser
+
+
+def _check_writable_dir(option: str, path: Path) -> None:
+    """``path`` must be a directory or creatable as one (its nearest existing parent writable)."""
+    if path.exists() and not path.is_dir():
+        raise _UsageError(f"{option} {path} exists and is not a directory")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise _UsageError(f"{option} {path}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise _UsageError(f"{option} {path}: {parent} is not writable")
+
+
+def _command_list() -> int:
+    width = max(map(len, STUDIES))
+    for name in list_studies():
+        print(f"{name:<{width}}  {STUDIES[name][1]}")
+    return 0
+
+
+def _command_describe(name: str) -> int:
+    import dataclasses
+
+    from studies.config import field_docs
+
+    study = get_study(name)
+    print(f"{name}: {STUDIES[name][1]}\n\nfields (--set NAME=VALUE):")
+    docs = field_docs(study.config_class)
+    for f in dataclasses.fields(study.config_class):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        axis = " [axis]" if f.name in study.axes else ""
+        print(f"  {f.name} = {default!r}{axis}\n      {docs.get(f.name, '')}")
+    print("\nprofiles:")
+    for profile, values in study.profiles.items():
+        print(f"  {profile}: {dict(values)}")
+    return 0
+
+
+def _command_run(args: argparse.Namespace) -> int:
+    from studies.config import ConfigError, load_toml, parse_set, resolve_config
+    from studies.engines import parse_cluster
+
+    study = get_study(args.study)
+    if args.profile not in study.profiles:
+        raise _UsageError(
+            f"unknown profile {args.profile!r} of study {args.study}; profiles: "
+            f"{', '.join(study.profiles)}"
+        )
+    if args.cluster is not None:
+        try:
+            parse_cluster(args.cluster)
+        except ValueError as err:
+            raise _UsageError(str(err)) from None
+    for option, path in (("--out", args.out), ("--cache-dir", args.cache_dir)):
+        if path is not None:
+            _check_writable_dir(option, path)
+    try:
+        file_values = load_toml(args.config) if args.config is not None else None
+        sets = [parse_set(text) for text in args.set]
+        if args.seed is not None:
+            sets.append(("seed", args.seed))
+        config = resolve_config(
+            study.config_class,
+            profile=study.profiles[args.profile],
+            file_values=file_values,
+            sets=sets,
+        )
+    except ConfigError as err:
+        raise _UsageError(str(err)) from None
+
+    from studies.runner import RunConflict, run_study
+
+    try:
+        summary = run_study(
+            study,
+            config,
+            profile=args.profile,
+            out=args.out,
+            workers=args.workers,
+            cluster=args.cluster,
+            max_minutes=args.max_minutes,
+            cache_dir=args.cache_dir,
+            use_cache=not args.no_cache,
+            progress=False if args.no_progress else None,
+        )
+    except RunConflict as err:
+        raise _UsageError(str(err)) from None
+    print(summary.line(), file=sys.stderr if summary.exit_code else sys.stdout)
+    return summary.exit_code
+
+
+def _command_schemas(name: str | None) -> int:
+    from studies.schemas import schemas_markdown
+
+    print(
+        schemas_markdown(
+            s for n in ([name] if name else list_studies()) for s in get_study(n).schemas
+        ),
+        end="",
+    )
+    return 0
+
+
+def _command_report(run_dir: Path) -> int:
+    from studies.store import RunError, load_run
+
+    try:
+        run = load_run(run_dir)
+    except RunError as err:
+        raise _UsageError(str(err)) from None
+    manifest = run.manifest
+    trials, git = manifest["trials"], manifest["git"]
+    state = "complete" if run.complete else "incomplete"
+    commit = (git["commit"] or "unknown")[:12] + (" (dirty)" if git["dirty"] else "")
+    print(
+        f"{manifest['study']} ({manifest['profile']}), {state}: {trials['done']}/{trials['total']} "
+        f"trials, {trials['failed']} failed; commit {commit}, {manifest['machine']['cpu_model']}"
+    )
+    for name, frame in run.tables.items():
+        print(f"\n{name}: {len(frame)} rows\n{frame.head(10).to_string(index=False)}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "list":
+            return _command_list()
+        if args.command == "describe":
+            return _command_describe(args.study)
+        if args.command == "run":
+            return _command_run(args)
+        if args.command == "schemas":
+            return _command_schemas(args.study)
+        return _command_report(args.run_dir)
+    except _UsageError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except BrokenPipeError:  # the reader of stdout went away (``| head``): not an error
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python's documented recipe)
+        return 0
+    except KeyboardInterrupt:
+        print(
+            f"{PROG}: interrupted; finished trials are kept, rerun the same command to resume",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
