@@ -407,7 +407,8 @@ def load_expert(
             raise LoadError(
                 "load_expert",
                 needed,
-                f"is missing (no such file; an expert needs {json_path.name} and {weights_path.name})",
+                f"is missing (no such file; an expert needs {json_path.name} and "
+                f"{weights_path.name})",
             )
     config = _read_expert_config(json_path)
     try:
