@@ -1,8 +1,10 @@
-"""The runtime expert format, and every committed MuJoCo expert replaying its recorded episode."""
+"""The runtime expert format; every committed MuJoCo expert checked open loop and statistically."""
 
 from __future__ import annotations
 
 import json
+import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +20,13 @@ from envs.experts import (
     list_expert_paths,
     load_expert,
     save_expert,
+)
+from envs.experts.check_data import (
+    CHECK_SEED,
+    check_data_path,
+    closed_loop_returns,
+    load_check_data,
+    record_check_data,
 )
 
 DOMAINS = ("HalfCheetah", "Swimmer")
@@ -195,38 +204,122 @@ def test_every_paper_context_has_a_committed_expert(domain_name):
     assert labels == TRAINED_LABELS, f"missing experts in {expert_directory(domain_name)}"
 
 
+# Relative bands within which the mean and the median return of an expert's recorded episodes
+# (the seeds of its own-context score) must come back on any machine. The closed loop amplifies
+# float32 rounding, which differs between CPUs, so the episodes diverge from the recorded ones and
+# the statistics move by the spread of the returns. Measure the spread (fresh seeds; a row per
+# expert):
+#   OMP_NUM_THREADS=1 .venv/bin/python -c "from envs.experts.check_data import \
+#       measure_return_spread as m; [print(r) for r in m(range(20000, 20060))]"
+# Swimmer (a linear policy) has a narrow unimodal spread: its band is many standard deviations of
+# a ten-episode mean and still inside the gap to the bar. HalfCheetah returns are wider, and some
+# experts now and then flip over (a return near zero), which costs a ten-episode mean up to a
+# tenth: the mean's band leaves room for two such falls plus twice the standard deviation of a
+# ten-episode mean of the other returns (with three falls the weakest expert is below the bar
+# anyway); the median ignores a few falls, so its band is tighter, about twice the largest
+# deviation of a ten-episode median from the recorded one in that measurement.
+RETURN_BANDS = {
+    "HalfCheetah": {"mean": 0.25, "median": 0.10},
+    "Swimmer": {"mean": 0.05, "median": 0.05},
+}
+# Open-loop tolerance of the float32 network on recorded inputs. Another CPU sums the float32
+# products in another order, which moves an output by a few float32 roundings; the tolerance is
+# over ten times the distance between the float32 outputs and a float64 evaluation of the same
+# weights (written out in reference_mean_actions above), and a whole layer scaled by 1 + 1e-4
+# moves the outputs by more than it.
+ACTION_RTOL = ACTION_ATOL = 1e-5
+
+
 @pytest.mark.parametrize(
     ("domain_name", "path"), COMMITTED, ids=[f"{d}-{p.stem}" for d, p in COMMITTED]
 )
-def test_committed_expert_replays_its_recorded_check_episode(domain_name, path):
-    """One short seeded deterministic episode against the return recorded at export.
-
-    Tolerance: MuJoCo and the float32 MLP are deterministic on one machine (here the match is
-    exact), but other CPUs / BLAS builds may round differently and 100 steps of contact dynamics
-    amplify that, so the check allows 1e-4 relative (plus 1e-3 absolute).
-    """
+def test_committed_expert_reproduces_its_recorded_actions_open_loop(domain_name, path):
+    """The network's actions on the recorded observations (its check-seed episode) are the
+    recorded ones to a float32 tolerance; the clip to the action bounds applies on top."""
     domain = get_domain(domain_name)
     expert = load_expert(path)
     assert expert.config.domain == domain_name and expert.physics == "faithful"
     context = domain.family.resolve(expert.context)
     assert domain.family.label_of(context) == path.stem.removeprefix("context-")
-    recorded = expert.config.evaluation["check_episode"]
-    batched = domain.make_batched_env([context], horizon=recorded["num_steps"])
-    obs = batched.reset([recorded["seed"]])
-    total = 0.0
-    for t in range(recorded["num_steps"]):
-        obs, rewards, _, truncated = batched.step(expert(obs, step=t))
-        total += float(rewards[0])
-    assert truncated.all()
-    assert total == pytest.approx(recorded["return"], rel=1e-4, abs=1e-3)
-    # The recorded own-context score (10 seeded deterministic 1000-step episodes) meets the
-    # issue's bar; reports/experts/ re-measures every score from the committed weights.
-    evaluation = expert.config.evaluation
-    assert evaluation["quality_bar"] == QUALITY_BARS[domain_name]
+    recorded = load_check_data(path)
+    actions = expert.mean_actions(recorded.observations)
+    np.testing.assert_allclose(actions, recorded.mean_actions, rtol=ACTION_RTOL, atol=ACTION_ATOL)
+    low, high = np.array(expert.config.action_low), np.array(expert.config.action_high)
+    np.testing.assert_allclose(
+        expert(recorded.observations, step=0),
+        np.clip(recorded.mean_actions, low, high),
+        rtol=ACTION_RTOL,
+        atol=ACTION_ATOL,
+    )
+
+
+@pytest.mark.slow  # ten 1000-step episodes per expert
+@pytest.mark.parametrize(
+    ("domain_name", "path"), COMMITTED, ids=[f"{d}-{p.stem}" for d, p in COMMITTED]
+)
+def test_committed_expert_closed_loop_returns_match_the_recorded_score(domain_name, path):
+    """The ten seeded deterministic 1000-step episodes of the recorded own-context score, run
+    again: their mean meets the issue's bar, and their mean and median lie within
+    ``RETURN_BANDS`` of the recorded ones (statistics: the episodes diverge across CPUs)."""
+    evaluation = load_expert(path).config.evaluation
+    bar = QUALITY_BARS[domain_name]
+    assert evaluation["quality_bar"] == bar
     own = evaluation["own_context"]
-    assert own["num_steps"] == 1000 and len(own["returns"]) == 10
+    assert own["num_steps"] == 1000 and len(own["returns"]) == len(own["seeds"]) == 10
     assert own["mean_return"] == pytest.approx(np.mean(own["returns"]))
-    assert own["mean_return"] >= QUALITY_BARS[domain_name] and evaluation["passed"]
+    assert own["mean_return"] >= bar and evaluation["passed"]
+    returns = closed_loop_returns(path, own["seeds"], num_steps=own["num_steps"])
+    bands = RETURN_BANDS[domain_name]
+    assert np.mean(returns) >= bar, returns
+    assert np.mean(returns) == pytest.approx(own["mean_return"], rel=bands["mean"]), returns
+    recorded_median = np.median(own["returns"])
+    assert np.median(returns) == pytest.approx(recorded_median, rel=bands["median"]), returns
+
+
+def test_check_data_records_the_network_on_its_episode_and_refuses_damaged_files(tmp_path):
+    """Recording again on one machine gives the committed observations' layout and the network's
+    own outputs on them; a damaged, foreign or mis-shaped file is refused naming the file."""
+    source = list_expert_paths("Swimmer")[0]
+    path = tmp_path / source.name
+    shutil.copy(source, path)
+    shutil.copy(source.with_suffix(".safetensors"), path.with_suffix(".safetensors"))
+    npz = record_check_data(path)
+    assert npz == check_data_path(path) and npz.name == f"{source.stem}.check.npz"
+    data = load_check_data(path)
+    committed = load_check_data(source)
+    assert data.observations.shape == committed.observations.shape
+    assert data.mean_actions.dtype == np.float32
+    np.testing.assert_array_equal(
+        data.mean_actions, load_expert(path).mean_actions(data.observations).astype(np.float32)
+    )
+    # Its first row is the reset observation of the check seed.
+    first = get_domain("Swimmer").make_batched_env([load_expert(path).context]).reset([CHECK_SEED])
+    np.testing.assert_array_equal(data.observations[0], first[0])
+
+    good = {"observations": data.observations, "mean_actions": data.mean_actions}
+    damaged = {  # what is written in place of the file -> what the error says
+        "missing": (None, "is missing"),
+        "truncated": (npz.read_bytes()[:100], "is not a readable .npz"),
+        "foreign": (b"not a zip file at all", "is not a readable .npz"),
+        "one array": (data.observations, "single array"),
+        "pickled": (dict(good, observations=np.array([{}], dtype=object)), "not a readable"),
+        "keys": ({"observations": data.observations}, r"holds \['observations'\]"),
+        "dtype": (dict(good, mean_actions=data.mean_actions.astype(np.float64)), "float32"),
+        "shape": (dict(good, observations=data.observations[:, :3]), "do not fit"),
+        "nan": (dict(good, observations=np.full_like(data.observations, np.nan)), "NaN"),
+    }
+    for content, problem in damaged.values():
+        npz.unlink(missing_ok=True)
+        if isinstance(content, bytes):
+            npz.write_bytes(content)
+        elif isinstance(content, dict):
+            with open(npz, "wb") as fh:  # a file object: numpy would append ".npz" to a name
+                np.savez(fh, **content)
+        elif content is not None:
+            with open(npz, "wb") as fh:
+                np.save(fh, content)
+        with pytest.raises(ValueError, match=f"load_check_data: {re.escape(str(npz))} .*{problem}"):
+            load_check_data(path)
 
 
 @pytest.mark.parametrize("domain_name", DOMAINS)
@@ -265,15 +358,20 @@ REPORT = Path(__file__).resolve().parents[2] / "reports" / "experts" / "experts.
 @pytest.mark.parametrize("domain_name", DOMAINS)
 def test_committed_transfer_matrix_matches_the_committed_experts(domain_name):
     """reports/experts/ (scripts/evaluate_experts.py) is regenerated with the experts: it has a
-    row for every committed expert and a column for every paper context, and its diagonal
-    reproduces the own-context returns recorded in each expert's JSON at export (same seeds, same
-    weights; the tolerance allows another CPU's rounding)."""
+    row for every committed expert and a column for every paper context, its diagonal runs the
+    seeds of each expert's recorded own-context score, and the diagonal's mean and median lie
+    within ``RETURN_BANDS`` of the recorded ones (the report may come from another CPU than the
+    training run, where the same seeds give other episodes) and meet the bar."""
     report = json.loads(REPORT.read_text())
     transfer = report["domains"][domain_name]["transfer"]
     committed = {p.stem.removeprefix("context-"): p for p in list_expert_paths(domain_name)}
     assert sorted(transfer, key=int) == sorted(committed, key=int)
+    bands = RETURN_BANDS[domain_name]
     for label, path in committed.items():
         assert sorted(transfer[label], key=int) == TRAINED_LABELS
         recorded = load_expert(path).config.evaluation["own_context"]
         assert report["seeds"] == recorded["seeds"] and report["num_steps"] == 1000
-        np.testing.assert_allclose(transfer[label][label], recorded["returns"], rtol=1e-4)
+        own = transfer[label][label]
+        assert len(own) == len(recorded["seeds"]) and np.mean(own) >= QUALITY_BARS[domain_name]
+        assert np.mean(own) == pytest.approx(recorded["mean_return"], rel=bands["mean"])
+        assert np.median(own) == pytest.approx(np.median(recorded["returns"]), rel=bands["median"])
