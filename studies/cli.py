@@ -199,6 +199,7 @@ def _command_run(args: argparse.Namespace) -> int:
     except ConfigError as err:
         raise _UsageError(str(err)) from None
 
+    from studies.engines import EngineError
     from studies.runner import RunConflict, run_study
 
     try:
@@ -214,7 +215,7 @@ def _command_run(args: argparse.Namespace) -> int:
             use_cache=not args.no_cache,
             progress=False if args.no_progress else None,
         )
-    except RunConflict as err:
+    except (RunConflict, EngineError) as err:
         raise _UsageError(str(err)) from None
     print(summary.line(), file=sys.stderr if summary.exit_code else sys.stdout)
     return summary.exit_code

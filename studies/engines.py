@@ -32,6 +32,7 @@ from studies.study import TrialContext, TrialOutput
 __all__ = [
     "DaskEngine",
     "Engine",
+    "EngineError",
     "ProcessEngine",
     "SerialEngine",
     "TrialPayload",
@@ -42,6 +43,10 @@ __all__ = [
 ]
 
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+class EngineError(ValueError):
+    """An engine cannot start (a Dask scheduler that does not answer)."""
 
 
 @dataclass(frozen=True)
@@ -225,7 +230,12 @@ class DaskEngine(Engine):
             self._client = Client(self._cluster)
             self.address = f"local:{local_workers}"
         else:
-            self._client = Client(address, timeout="20s")
+            try:
+                self._client = Client(address, timeout="10s")
+            except (OSError, TimeoutError) as err:
+                raise EngineError(
+                    f"--cluster {address}: no Dask scheduler answers ({err})"
+                ) from None
             self.address = address
         self.workers = len(self._client.scheduler_info(n_workers=-1).get("workers", {})) or 1
 

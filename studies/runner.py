@@ -459,18 +459,22 @@ def run_study(
             raise RunConflict(str(err)) from None
         except RunConflict as err:
             raise RunConflict(f"--out {out}: {err}; use another --out") from None
-    out.mkdir(parents=True, exist_ok=True)
-    lock = FileLock(str(out / "run.lock"))
+    engine = make_engine(workers=workers, cluster=cluster)  # before anything is written
     try:
-        lock.acquire(timeout=0)
-    except Timeout:
-        raise RunConflict(f"--out {out} is being written by another sitting") from None
+        out.mkdir(parents=True, exist_ok=True)
+        lock = FileLock(str(out / "run.lock"))
+        try:
+            lock.acquire(timeout=0)
+        except Timeout:
+            raise RunConflict(f"--out {out} is being written by another sitting") from None
+    except BaseException:
+        engine.close(cancel=True)
+        raise
     try:
         store.prepare()
         store.write_identity(
             {"study": study.name, "profile": profile, "config": values, "axes": list(study.axes)}
         )
-        engine = make_engine(workers=workers, cluster=cluster)
         cache = None
         if use_cache:
             cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()

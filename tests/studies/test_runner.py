@@ -244,6 +244,7 @@ MALFORMED = [
     ["run", "toy", "--workers", "2", "--cluster", "local:2"],
     ["run", "toy", "--cluster", "local:0"],
     ["run", "toy", "--cluster", "somewhere"],
+    ["run", "toy", "--cluster", "tcp://127.0.0.1:9"],
     ["run", "toy", "--max-minutes", "0"],
     ["run", "toy", "--max-minutes", "inf"],
     ["run", "toy", "--config", "{missing}"],
@@ -373,3 +374,36 @@ def test_every_registered_study_documents_every_field_and_declares_its_profiles(
         for profile in study.profiles.values():
             config = resolve_config(study.config_class, profile=profile)
             assert config_to_dict(config)["seed"] >= 0
+
+
+@pytest.mark.slow
+def test_a_running_dask_scheduler_takes_the_trials_and_gives_the_serial_tables(smoke_run, tmp_path):
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    bin_dir = Path(sys.executable).parent
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    scheduler = subprocess.Popen(
+        [str(bin_dir / "dask"), "scheduler", "--port", str(port), "--no-dashboard"],
+        env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    worker = subprocess.Popen(
+        [str(bin_dir / "dask"), "worker", address, "--nthreads", "1", "--nworkers", "2",
+         "--no-dashboard"],
+        env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        out = tmp_path / "remote"
+        result = cli("run", "toy", "--profile", "smoke", "--out", str(out), "--no-cache",
+                     "--cluster", address, "--no-progress")  # fmt: skip
+        assert result.returncode == 0, result.stderr
+        assert_same_tables(smoke_run, out)
+        manifest = json.loads((out / "manifest.json").read_text())
+        assert manifest["engine"] == "dask" and manifest["cluster"] == address
+    finally:
+        for process in (worker, scheduler):
+            process.terminate()
+            process.wait(timeout=30)
