@@ -2,9 +2,9 @@
 
 A closed-loop return of contact dynamics with a float32 MLP in the loop is reproducible on one
 machine but not across CPUs: another CPU's BLAS or vectorised kernels round a sum differently
-and the episode diverges from there. What does carry across machines is the network on fixed inputs. So
-each expert ``context-<label>.json`` has a ``context-<label>.check.npz`` beside it (no pickle;
-``numpy.savez_compressed`` of two arrays) with
+and the episode diverges from there. What does carry across machines is the network on fixed
+inputs. So each expert ``context-<label>.json`` has a ``context-<label>.check.npz`` beside it
+(no pickle; ``numpy.savez_compressed`` of two arrays) with
 
 * ``observations`` (`N x O`, float64): the observations of one deterministic episode of the
   expert on its own context, from reset seed :data:`CHECK_SEED` (the seed of the check episode
@@ -36,6 +36,7 @@ import numpy as np
 from checks import check_int, check_seed
 from envs.atomic import atomic_write
 from envs.domains import get_domain
+from envs.errors import LoadError
 from envs.experts import MlpExpert, list_expert_paths, load_expert
 
 __all__ = [
@@ -189,15 +190,15 @@ def load_check_data(expert_path: str | os.PathLike) -> ExpertCheckData:
     """Read the check data of the expert at ``expert_path`` (never unpickles).
 
     Raises:
-        ValueError: the file is missing or damaged, or its arrays do not fit the expert's
-            dimensions; the message names the file.
+        envs.errors.LoadError: the file is missing or damaged, or its arrays do not fit the
+            expert's dimensions; the message names the file (a ``ValueError``).
     """
     expert_path = Path(expert_path)
     path = check_data_path(expert_path)
     config = load_expert(expert_path).config
 
-    def refuse(problem: str) -> ValueError:
-        return ValueError(f"load_check_data: {path} {problem}")
+    def refuse(problem: str) -> LoadError:
+        return LoadError("load_check_data", path, problem)
 
     names: list[str] | None = None
     try:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from envs.domains import Expert, get_domain
+from envs.errors import LoadError
 from envs.experts import (
     ExpertLayerConfig,
     MlpExpert,
@@ -318,7 +319,7 @@ def test_check_data_records_the_network_on_its_episode_and_refuses_damaged_files
         elif content is not None:
             with open(npz, "wb") as fh:
                 np.save(fh, content)
-        with pytest.raises(ValueError, match=f"load_check_data: {re.escape(str(npz))} .*{problem}"):
+        with pytest.raises(LoadError, match=f"load_check_data: {re.escape(str(npz))} .*{problem}"):
             load_check_data(path)
 
 
