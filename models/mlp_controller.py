@@ -143,12 +143,14 @@ class StackedMLPController:
         padded = x.shape[0] <= self.padded_max_rows
         mean, std, epistemic = self.summarise(self.evaluate(x, padded=padded))
         if math.isfinite(std.sum().item()):
-            # One reduction stands in for PredictiveDistribution's checks. The std is a square
-            # root (>= 0 or NaN), or the hypot of one with a noise std (NaN or inf if either
-            # is), so a finite sum makes both stds finite and >= 0; shapes and dtypes hold by
-            # construction.
-            return PredictiveDistribution._from_checked(mean, std, epistemic)
-        if padded:
+            # One reduction instead of PredictiveDistribution's one per std (measure the
+            # difference with ``python -m benchmarks.bench_predictive``, case ``controller``):
+            # ``std`` is a square root (>= 0 or NaN), or the hypot of one with a noise std (NaN
+            # or inf if either is), so a finite sum makes both stds finite and >= 0.
+            return PredictiveDistribution(
+                mean=mean, std=std, epistemic_std=epistemic, check_values=False
+            )
+        if padded:  # padding can turn an overflow the network squashes into NaN (class docs)
             mean, std, epistemic = self.summarise(self.evaluate(x, padded=False))
         # NaN/inf (weights, noise or inputs that overflow): the full checks name what is wrong.
         return PredictiveDistribution(mean=mean, std=std, epistemic_std=epistemic)

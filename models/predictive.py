@@ -8,7 +8,7 @@ reads only this object, so a new policy family needs nothing but a ``predict`` t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import InitVar, dataclass
 
 import torch
 from torch import Tensor
@@ -29,15 +29,57 @@ class PredictiveDistribution:
             noise included.
         epistemic_std: optional `N x A` standard deviation of the noiseless output across posterior
             draws (dropout masks, ensemble members, or the GP's latent function).
+
+    Construction checks the fields: one that is not a tensor is a ``TypeError``; wrong shapes,
+    dtypes or devices are a ``ValueError`` naming the field, and so (with ``check_values``, the
+    default) is a ``std`` or ``epistemic_std`` that is negative, NaN or inf.
+
+    Args:
+        check_values: check that ``std`` and ``epistemic_std`` are finite and >= 0 (one
+            ``aminmax`` per tensor). A producer that establishes this itself may pass
+            ``False``: the MLP controllers do, on every control step, with one sum of the total
+            std (their stds are square roots, or hypots of one with the noise std, so a finite
+            total std makes both finite and >= 0). The structural checks always run.
     """
 
     mean: Tensor
     std: Tensor
     samples: Tensor | None = None
     epistemic_std: Tensor | None = None
+    check_values: InitVar[bool] = True
 
-    def __post_init__(self) -> None:
-        mean, std = self.mean, self.std
+    def __post_init__(self, check_values: bool) -> None:
+        # Every prediction of the control loop is built here, so the common case is kept to
+        # attribute comparisons (and one reduction per std); messages are worked out on failure.
+        mean, std, samples, epistemic = self.mean, self.std, self.samples, self.epistemic_std
+        if not (
+            isinstance(mean, Tensor)
+            and isinstance(std, Tensor)
+            and (samples is None or isinstance(samples, Tensor))
+            and (epistemic is None or isinstance(epistemic, Tensor))
+        ):
+            self._raise_type_error()
+        shape, dtype, device = mean.shape, mean.dtype, mean.device
+        if len(shape) != 2 or not mean.is_floating_point():
+            self._raise_mean_error()
+        for name, value in (("std", std), ("epistemic_std", epistemic)):
+            if value is not None and value.shape != shape:
+                raise ValueError(
+                    f"PredictiveDistribution: {name} must have the shape of mean "
+                    f"{tuple(shape)}, got {tuple(value.shape)}"
+                )
+        if samples is not None and (samples.dim() != 3 or samples.shape[1:] != shape):
+            raise ValueError(
+                "PredictiveDistribution: samples must be S x N x A with N x A = "
+                f"{tuple(shape)}, got {tuple(samples.shape)}"
+            )
+        for name, value in (("std", std), ("samples", samples), ("epistemic_std", epistemic)):
+            if value is not None and (value.dtype != dtype or value.device != device):
+                self._raise_dtype_or_device_error(name, value)
+        if check_values:
+            _check_stds(std, epistemic)
+
+    def _raise_type_error(self) -> None:
         for name in ("mean", "std", "samples", "epistemic_std"):
             value = getattr(self, name)
             if not isinstance(value, Tensor) and (value is not None or name in ("mean", "std")):
@@ -45,65 +87,27 @@ class PredictiveDistribution:
                     f"PredictiveDistribution: {name} must be a torch tensor, got "
                     f"{type(value).__name__}"
                 )
-        if not mean.is_floating_point():
-            raise ValueError(
-                f"PredictiveDistribution: mean must be a floating-point tensor, got {mean.dtype}"
-            )
-        if mean.dim() != 2:
-            raise ValueError(
-                f"PredictiveDistribution: mean must be N x A, got shape {tuple(mean.shape)}"
-            )
-        if std.shape != mean.shape:
-            raise ValueError(
-                "PredictiveDistribution: std must have the shape of mean "
-                f"{tuple(mean.shape)}, got {tuple(std.shape)}"
-            )
-        if self.samples is not None and (
-            self.samples.dim() != 3 or self.samples.shape[1:] != mean.shape
-        ):
-            raise ValueError(
-                "PredictiveDistribution: samples must be S x N x A with N x A = "
-                f"{tuple(mean.shape)}, got {tuple(self.samples.shape)}"
-            )
-        if self.epistemic_std is not None and self.epistemic_std.shape != mean.shape:
-            raise ValueError(
-                "PredictiveDistribution: epistemic_std must have the shape of mean "
-                f"{tuple(mean.shape)}, got {tuple(self.epistemic_std.shape)}"
-            )
-        for name in ("std", "samples", "epistemic_std"):
-            value = getattr(self, name)
-            if value is None:
-                continue
-            if value.dtype != mean.dtype:
-                raise ValueError(
-                    f"PredictiveDistribution: {name} dtype {value.dtype} differs from mean "
-                    f"dtype {mean.dtype}"
-                )
-            if value.device != mean.device:
-                raise ValueError(
-                    f"PredictiveDistribution: {name} is on {value.device}, mean on {mean.device}"
-                )
-        _check_std("std", std)
-        if self.epistemic_std is not None:
-            _check_std("epistemic_std", self.epistemic_std)
 
-    @classmethod
-    def _from_checked(
-        cls, mean: Tensor, std: Tensor, epistemic_std: Tensor | None = None
-    ) -> PredictiveDistribution:
-        """Build without :meth:`__post_init__`'s checks, for producers that establish them.
+    def _raise_mean_error(self) -> None:
+        if not self.mean.is_floating_point():
+            raise ValueError(
+                "PredictiveDistribution: mean must be a floating-point tensor, got "
+                f"{self.mean.dtype}"
+            )
+        raise ValueError(
+            f"PredictiveDistribution: mean must be N x A, got shape {tuple(self.mean.shape)}"
+        )
 
-        Only for the frozen controllers' control-loop path, whose outputs have the shape, dtype
-        and device of ``mean`` by construction and whose stds are square roots (or hypots of a
-        square root and a noise std), so >= 0 unless NaN, and which have checked the total std
-        to be finite; the full checks cost about as much as the rest of the controller's
-        overhead. Everything else constructs normally.
-        """
-        given = {"mean": mean, "std": std, "epistemic_std": epistemic_std}
-        pd = object.__new__(cls)
-        for name, default in _FIELD_DEFAULTS:
-            object.__setattr__(pd, name, given.get(name, default))
-        return pd
+    def _raise_dtype_or_device_error(self, name: str, value: Tensor) -> None:
+        mean = self.mean
+        if value.dtype != mean.dtype:
+            raise ValueError(
+                f"PredictiveDistribution: {name} dtype {value.dtype} differs from mean "
+                f"dtype {mean.dtype}"
+            )
+        raise ValueError(
+            f"PredictiveDistribution: {name} is on {value.device}, mean on {mean.device}"
+        )
 
     @property
     def num_rows(self) -> int:
@@ -177,26 +181,32 @@ class PredictiveDistribution:
         )
 
 
-#: ``(name, default)`` of every field, for :meth:`PredictiveDistribution._from_checked`.
-_FIELD_DEFAULTS = tuple((field.name, field.default) for field in fields(PredictiveDistribution))
+def _check_stds(std: Tensor, epistemic_std: Tensor | None) -> None:
+    """Standard deviations must be finite and >= 0 (NaN fails both comparisons).
+
+    Per tensor one ``aminmax`` and two Python floats decide the common case; only when they fail
+    is the tensor inspected, to name the field and the rows.
+    """
+    for name, value in (("std", std), ("epistemic_std", epistemic_std)):
+        if value is None or value.numel() == 0 or (name == "epistemic_std" and value is std):
+            continue  # nothing to check, or the tensor just checked (no noise term)
+        low, high = torch.aminmax(value)
+        if not (low.item() >= 0 and high.item() < math.inf):
+            _check_std(name, value)
 
 
 def _check_std(name: str, value: Tensor) -> None:
-    """A standard deviation must be finite and >= 0 (NaN fails both comparisons)."""
-    if value.numel() == 0:
-        return
-    # One reduction and two Python floats: this runs on every control step (a few us).
-    low, high = torch.aminmax(value)
-    low, high = low.item(), high.item()
-    if low >= 0 and high < math.inf:
-        return
+    """Raise naming ``name`` and its first bad rows if ``value`` is not finite and >= 0."""
     finite = torch.isfinite(value.detach())
     if not finite.all():
         rows = (~finite).any(-1).nonzero().flatten()[:5].tolist()
         raise ValueError(
             f"PredictiveDistribution: {name} contains NaN or inf (first bad rows: {rows})"
         )
-    rows = (value.detach() < 0).any(-1).nonzero().flatten()[:5].tolist()
-    raise ValueError(
-        f"PredictiveDistribution: {name} must be >= 0, got {low:.6g} (first bad rows: {rows})"
-    )
+    negative = value.detach() < 0
+    if negative.any():
+        rows = negative.any(-1).nonzero().flatten()[:5].tolist()
+        low = float(value.detach().min())
+        raise ValueError(
+            f"PredictiveDistribution: {name} must be >= 0, got {low:.6g} (first bad rows: {rows})"
+        )

@@ -163,10 +163,10 @@ def test_controller_uses_the_same_draws_as_predict(sine_bbb):
     torch.testing.assert_close(one.mean, out.mean[3:4], rtol=1e-12, atol=1e-12)
 
 
-def test_controller_output_passes_the_full_checks_and_overflow_is_a_clear_error(sine_bbb):
-    """The controller checks its stds with one reduction instead of PredictiveDistribution's
-    checks: what it returns must pass those checks, and a network that overflows must still be
-    a ValueError naming the non-finite std."""
+def test_controller_output_passes_the_value_checks_it_skips_and_overflow_is_an_error(sine_bbb):
+    """The controller checks its stds with one sum instead of PredictiveDistribution's value
+    checks: what it returns passes those checks, and a network that overflows is still a
+    ValueError naming the non-finite std."""
     policy, *_ = sine_bbb
     controller = policy.controller(num_samples=16, seed=0)
     # 1 output (std_mean), 13 and 40 (two passes; action_dim is 1).
@@ -183,8 +183,8 @@ def test_controller_output_passes_the_full_checks_and_overflow_is_a_clear_error(
 @pytest.mark.parametrize("noise", [math.inf, math.nan])
 @pytest.mark.parametrize("rows", [1, 13])
 def test_controller_with_a_non_finite_noise_std_raises(noise, rows):
-    """The one-reduction check is on the total std: a finite epistemic std with an inf or NaN
-    noise std must not pass (a noise scale of 1e20 in float32, or a NaN loaded from disk)."""
+    """The controller's one sum is of the total std: a finite epistemic std with an inf or NaN
+    noise std (a noise scale of 1e20 in float32, or a NaN loaded from disk) does not pass."""
     g = torch.Generator().manual_seed(0)
     weights = [
         (torch.randn(4, 5, 1, generator=g, dtype=F64), torch.randn(4, 5, generator=g, dtype=F64)),

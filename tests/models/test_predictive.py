@@ -1,3 +1,4 @@
+import dataclasses
 import math
 import re
 
@@ -167,3 +168,30 @@ def test_epistemic_uncertainty_requires_epistemic_std():
 def test_to_changes_dtype_of_every_tensor():
     pd = make().to(dtype=torch.float32)
     assert {t.dtype for t in (pd.mean, pd.std, pd.samples, pd.epistemic_std)} == {torch.float32}
+
+
+def test_a_std_that_is_also_the_epistemic_std_is_checked():
+    """A family without a noise term passes one tensor as both stds; it is still checked."""
+    bad = STD.index_fill(0, torch.tensor([1]), float("nan"))
+    with pytest.raises(ValueError, match=r"std contains NaN or inf \(first bad rows: \[1\]\)"):
+        PredictiveDistribution(mean=MEAN, std=bad, epistemic_std=bad)
+    pd = PredictiveDistribution(mean=MEAN, std=STD, epistemic_std=STD)
+    assert pd.epistemic_std is pd.std
+
+
+def test_check_values_false_skips_only_the_value_checks():
+    """A producer that establishes finite, non-negative stds itself may skip their checks; the
+    structural checks still run, and the flag is not a field of the distribution."""
+    bad = STD.index_fill(0, torch.tensor([1]), float("nan"))
+    pd = PredictiveDistribution(mean=MEAN, std=bad, epistemic_std=-STD, check_values=False)
+    assert torch.isnan(pd.std[1]).all()
+    with pytest.raises(ValueError, match="std must have the shape"):
+        PredictiveDistribution(mean=MEAN, std=torch.ones(2, 2), check_values=False)
+    with pytest.raises(TypeError, match="std must be a torch tensor"):
+        PredictiveDistribution(mean=MEAN, std=[1.0], check_values=False)
+    assert [f.name for f in dataclasses.fields(PredictiveDistribution)] == [
+        "mean",
+        "std",
+        "samples",
+        "epistemic_std",
+    ]
