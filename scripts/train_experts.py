@@ -131,7 +131,7 @@ def default_training_config(domain: str) -> ExpertTrainingConfig:
     """The configurations used for the committed experts (see reports/experts/README.md)."""
     if domain == "HalfCheetah":
         # rl-baselines3-zoo's tuned PPO for HalfCheetah (hyperparams/ppo.yml), with observation
-        # normalisation only; a short pilot reached ~3,600 after 100k steps.
+        # normalisation only.
         return ExpertTrainingConfig(
             algorithm="PPO",
             hyperparameters={
@@ -156,16 +156,18 @@ def default_training_config(domain: str) -> ExpertTrainingConfig:
             normalize_observations=True,
             checkpoint_every=51_200,
             quality_bar=3000.0,
-            # SB3 PPO runs ~300 env steps per CPU-second here (20 epochs of 64-sample minibatches
-            # per 512 steps), so the 30 CPU-minute budget allows ~500k steps; stopping once the
-            # progress evaluation passes 3,750 leaves a margin above the bar for the scoring seeds.
+            # PPO's 20 epochs of 64-sample minibatches per 512 steps make it slow per env step, so
+            # a run that does not reach the target ends on the 30 CPU-minute budget before
+            # total_timesteps (each expert's JSON records its steps and CPU seconds under
+            # "training"); stopping once the progress evaluation passes 3,750 leaves a margin
+            # above the bar for the scoring seeds.
             target_return=3750.0,
             min_timesteps=102_400,
         )
     if domain == "Swimmer":
         # sb3-contrib ARS with a linear policy, rl-baselines3-zoo's Swimmer hyperparameters
-        # (hyperparams/ars.yml; 350 reported on Swimmer-v3). A pilot on the default context
-        # reached ~280 after 1.5M steps; up to 4M steps fit the CPU budget.
+        # (hyperparams/ars.yml). ARS steps are cheap: total_timesteps is about what the CPU budget
+        # holds (each expert's JSON records its steps and CPU seconds under "training").
         return ExpertTrainingConfig(
             algorithm="ARS",
             hyperparameters={
@@ -182,9 +184,9 @@ def default_training_config(domain: str) -> ExpertTrainingConfig:
             num_envs=1,
             checkpoint_every=100_000,
             quality_bar=250.0,
-            # ARS with one direction per update swings widely between updates (a pilot went
-            # 331 -> 21 in 100k steps), so the best snapshot is kept and the run stops once one
-            # reaches 330; the 10 scoring episodes use other seeds.
+            # ARS with one direction per update swings widely between updates, so the best
+            # snapshot is kept and the run stops once one reaches 330; the 10 scoring episodes use
+            # other seeds.
             target_return=330.0,
             min_timesteps=0,
         )
