@@ -1,6 +1,8 @@
 """Discrete-time linear-quadratic regulators: infinite horizon (DARE) and finite horizon.
 
-Cost convention (the original sliding-block code's, see ``original-code-facts.md`` section 1.1):
+Cost convention (the original sliding-block code's, ``sliding_block/Sliding_Block.py`` and
+``sliding_block/LQR.py`` of
+github.com/sanjaythakur/Uncertainty-aware-Imitation-Learning-on-Multiple-Tasks-using-Bayesian-Neural-Networks):
 the cost of step ``t`` is charged on the state *after* the step,
 
     c_t = s_{t+1}' Q s_{t+1} + u_t' R u_t,        J_T(s_0) = sum_{t=0}^{T-1} c_t.
@@ -35,6 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm, solve_discrete_are
+
+from checks import check_int, check_positive
 
 __all__ = [
     "FiniteHorizonLQRSolution",
@@ -82,8 +86,7 @@ def discretise_zero_order_hold(
     num_states, num_inputs = b_c.shape
     if a_c.shape != (num_states, num_states):
         raise ValueError(f"discretise: A_c must be square and match B_c, got {a_c.shape}")
-    if not dt > 0:
-        raise ValueError(f"discretise: dt must be positive, got {dt}")
+    dt = check_positive("discretise_zero_order_hold", "dt", dt)
     block = np.zeros((num_states + num_inputs, num_states + num_inputs))
     block[:num_states, :num_states] = a_c
     block[:num_states, num_states:] = b_c
@@ -153,8 +156,7 @@ def solve_finite_horizon_lqr(
     See the module docstring for the recursion and why it differs from the textbook one.
     """
     a, b, q, r = _check_system(a, b, q, r)
-    if not isinstance(horizon, int | np.integer) or horizon < 1:
-        raise ValueError(f"LQR: horizon must be a positive int, got {horizon!r}")
+    horizon = check_int("solve_finite_horizon_lqr", "horizon", horizon, minimum=1)
     num_states, num_inputs = b.shape
     gains = np.empty((horizon, num_inputs, num_states))
     cost_to_go = np.zeros((horizon + 1, num_states, num_states))

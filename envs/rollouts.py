@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from checks import check_int, check_seed
 from envs.contexts import Context
 from envs.domains import Domain, Expert
 from envs.episodes import Episode
@@ -46,12 +47,17 @@ Monitor = Callable[[int, np.ndarray], np.ndarray]
 
 
 def derive_episode_seeds(seed: int, num_episodes: int) -> np.ndarray:
-    """Reset seeds `num_episodes` (int64) of episodes ``0 .. num_episodes - 1`` under ``seed``."""
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"seed must be a non-negative int, got {seed!r}")
+    """Reset seeds `num_episodes` (int64) of episodes ``0 .. num_episodes - 1`` under ``seed``.
+
+    Raises:
+        TypeError: ``seed`` or ``num_episodes`` is not an integer (a bool, a float, ...).
+        ValueError: ``seed`` is negative (or above ``checks.MAX_SEED``), ``num_episodes`` < 0.
+    """
+    seed = check_seed(seed, "derive_episode_seeds")
+    num_episodes = check_int("derive_episode_seeds", "num_episodes", num_episodes, minimum=0)
     return np.array(
         [
-            int(np.random.SeedSequence(int(seed), spawn_key=(e,)).generate_state(1)[0])
+            int(np.random.SeedSequence(seed, spawn_key=(e,)).generate_state(1)[0])
             for e in range(num_episodes)
         ],
         dtype=np.int64,
@@ -291,8 +297,7 @@ def rollout(
     contexts = list(contexts)
     if not contexts:
         raise ValueError("rollout: no contexts given")
-    if isinstance(num_episodes, bool) or not isinstance(num_episodes, int) or num_episodes < 1:
-        raise ValueError(f"rollout: num_episodes must be an int >= 1, got {num_episodes!r}")
+    check_int("rollout", "num_episodes", num_episodes, minimum=1)
     window_config = WindowConfig.coerce(window)
     options = dict(env_options or {})
     if horizon is not None:
@@ -343,8 +348,9 @@ def rollout(
     stopped_by_monitor = np.zeros(num_rows, dtype=bool)
     terminated = np.zeros(num_rows, dtype=bool)
 
-    # The loop avoids per-step reductions where it can (each NumPy call costs about a microsecond
-    # here): ``all_running`` is a Python flag updated only when a row stops.
+    # The loop avoids per-step reductions where it can (at these sizes a NumPy call's overhead is
+    # the cost: python -m timeit -s "import numpy as np; a = np.ones(64, bool)" "a.all()"):
+    # ``all_running`` is a Python flag updated only when a row stops.
     all_running = True
     for t in range(num_t):
         if expert_act is not None:

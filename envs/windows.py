@@ -1,7 +1,8 @@
 """Temporal windows: the paper's policy inputs, built offline from episodes and online while acting.
 
 The window for predicting ``a_t`` holds the last ``k`` states, ``k - 1`` actions and ``k - 1``
-rewards, oldest first (``original-code-facts.md`` section 2):
+rewards, oldest first (``MuJoCo/Dataset.py`` and ``sliding_block/Dataset.py`` of the original code,
+github.com/sanjaythakur/Uncertainty-aware-Imitation-Learning-on-Multiple-Tasks-using-Bayesian-Neural-Networks):
 
     x_t = [s_{t-k+1}, a_{t-k+1}, r_{t-k+1}, ..., s_{t-1}, a_{t-1}, r_{t-1}, s_t]
 
@@ -24,7 +25,6 @@ observation is the window) and :class:`WindowBuffer` (`B` parallel episodes, use
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -33,6 +33,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from checks import check_bool, check_int, check_number
 from envs.episodes import Episode
 
 __all__ = [
@@ -57,23 +58,16 @@ class WindowConfig:
     """Time feature per step (the original's 1e-3)."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.size, bool) or not isinstance(self.size, int | np.integer):
-            raise TypeError(f"WindowConfig: size must be an int, got {type(self.size).__name__}")
-        if self.size < 1:
-            raise ValueError(f"WindowConfig: window size must be >= 1, got {self.size}")
-        if not isinstance(self.time_feature, bool):
-            raise TypeError("WindowConfig: time_feature must be a bool")
-        if not (isinstance(self.time_scale, int | float) and math.isfinite(self.time_scale)):
-            raise ValueError(f"WindowConfig: time_scale must be finite, got {self.time_scale!r}")
+        check_int("WindowConfig", "window size", self.size, minimum=1)
+        check_bool("WindowConfig", "time_feature", self.time_feature)
+        check_number("WindowConfig", "time_scale", self.time_scale)
 
     @classmethod
     def coerce(cls, window: WindowConfig | int) -> WindowConfig:
         """Accept a config or a bare window size."""
         if isinstance(window, WindowConfig):
             return window
-        if isinstance(window, int | np.integer) and not isinstance(window, bool):
-            return cls(size=int(window))
-        raise TypeError(f"window must be a WindowConfig or an int, got {type(window).__name__}")
+        return cls(size=check_int("WindowConfig", "window", window, minimum=1))
 
 
 def compute_window_dim(observation_dim: int, action_dim: int, window: WindowConfig | int) -> int:

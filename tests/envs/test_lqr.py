@@ -151,9 +151,11 @@ def test_lqr_rejects_bad_systems():
         solve_infinite_horizon_lqr(a, b, np.eye(2), np.array([[0.0]]))
     with pytest.raises(ValueError, match="A must be 2 x 2"):
         solve_infinite_horizon_lqr(np.eye(3), b, np.eye(2), np.eye(1))
-    with pytest.raises(ValueError, match="horizon must be a positive int"):
+    with pytest.raises(ValueError, match="horizon must be an integer >= 1"):
         solve_finite_horizon_lqr(a, b, np.eye(2), np.eye(1), 0)
+    with pytest.raises(TypeError, match="horizon must be an integer >= 1"):
+        solve_finite_horizon_lqr(a, b, np.eye(2), np.eye(1), 2.0)
     with pytest.raises(ValueError, match="NaN or inf"):
         solve_finite_horizon_lqr(a * np.nan, b, np.eye(2), np.eye(1), 3)
-    with pytest.raises(ValueError, match="dt must be positive"):
+    with pytest.raises(ValueError, match="dt must be a positive number"):
         discretise_zero_order_hold(np.zeros((2, 2)), b, 0.0)

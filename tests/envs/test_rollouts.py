@@ -33,8 +33,12 @@ def test_seeds_are_deterministic_shared_across_contexts_and_prefix_stable():
     np.testing.assert_array_equal(starts[0], starts[1])
     # ...which is the single env's start under that seed.
     np.testing.assert_array_equal(starts[0, 2], SlidingBlockEnv().reset(seed=int(seeds[2]))[0])
-    with pytest.raises(ValueError, match="non-negative int"):
+    with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 2\*\*63 - 1\]"):
         derive_episode_seeds(-1, 2)
+    # A wrong type is a TypeError, as everywhere (a bool would run as seed 1).
+    for bad in (True, 1.0, "1", None):
+        with pytest.raises(TypeError, match="seed must be a non-negative integer"):
+            derive_episode_seeds(bad, 2)
 
 
 def test_same_seed_same_result_and_records():
@@ -176,11 +180,13 @@ def test_bad_policies_raise_value_error(policy, match):
 
 
 def test_bad_arguments():
-    with pytest.raises(ValueError, match="num_episodes must be an int >= 1"):
+    with pytest.raises(ValueError, match="num_episodes must be an integer >= 1"):
         rollout(DOMAIN, CONTEXTS, _LinearGaussianPolicy(), num_episodes=0, seed=0, window=2)
+    with pytest.raises(TypeError, match="num_episodes must be an integer >= 1"):
+        rollout(DOMAIN, CONTEXTS, _LinearGaussianPolicy(), num_episodes=True, seed=0, window=2)
     with pytest.raises(ValueError, match="no contexts"):
         rollout(DOMAIN, [], _LinearGaussianPolicy(), num_episodes=1, seed=0, window=2)
-    with pytest.raises(ValueError, match="window size must be >= 1"):
+    with pytest.raises(ValueError, match="window must be an integer >= 1"):
         rollout(DOMAIN, CONTEXTS, _LinearGaussianPolicy(), num_episodes=1, seed=0, window=0)
     with pytest.raises(ValueError, match="monitor must return a bool array"):
         rollout(

@@ -54,12 +54,14 @@ def test_paper_input_dimensions():
 
 
 def test_bad_window_configs():
-    with pytest.raises(ValueError, match="window size must be >= 1"):
+    with pytest.raises(ValueError, match="window size must be an integer >= 1"):
         WindowConfig(size=0)
-    with pytest.raises(TypeError, match="size must be an int"):
+    with pytest.raises(TypeError, match="window size must be an integer"):
         WindowConfig(size=2.0)
-    with pytest.raises(TypeError, match="WindowConfig or an int"):
+    with pytest.raises(TypeError, match="window must be an integer"):
         WindowConfig.coerce("2")
+    with pytest.raises(TypeError, match="time_feature must be True or False"):
+        WindowConfig(time_feature=1)
     with pytest.raises(ValueError, match="no episodes"):
         build_window_dataset([], 2)
     with pytest.raises(ValueError, match="call reset"):
