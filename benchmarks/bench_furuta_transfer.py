@@ -26,6 +26,88 @@ import sys
 import time
 from pathlib import Path
 
+from checks.cli import (
+    CommandParser,
+    exit_quietly_on_interrupt,
+    integer,
+    number,
+    output_file,
+    refuse_repeats,
+    run_command,
+    seed,
+)
+
+PROG = "python -m benchmarks.bench_furuta_transfer"
+# Upper bounds refuse typos that would run for days or exhaust memory (a 10^9-episode run);
+# they are far above any setting the benchmarks use.
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (light: nothing heavy is imported to build or parse it)."""
+    parser = CommandParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--train", nargs="+", default=["0", "2", "3", "5", "6"], help="context labels, each once"
+    )
+    parser.add_argument("--num-demos", type=integer(minimum=1, maximum=100_000), default=40)
+    # 0.2 of the +-48 V range is about 10 V of noise: enough for the demonstrations to visit the
+    # states a slightly wrong learner reaches. Much more noise can leave the heavy-tip policies
+    # unable to swing up even on their own context (``--action-noise 0.5`` measures it).
+    parser.add_argument(
+        "--action-noise",
+        type=number(minimum=0.0, maximum=100.0),
+        default=0.2,
+        help="DART noise std",
+    )
+    parser.add_argument("--window", type=integer(minimum=1, maximum=100), default=2)
+    parser.add_argument(
+        "--hidden", type=integer(minimum=1, maximum=4096), nargs="+", default=[128, 128]
+    )
+    parser.add_argument("--noise-scale", type=number(positive=True), default=0.01)
+    parser.add_argument("--epochs", type=integer(minimum=1, maximum=100_000), default=100)
+    parser.add_argument("--batch-size", type=integer(minimum=1, maximum=1_000_000), default=256)
+    parser.add_argument(
+        "--num-samples",
+        type=integer(minimum=1, maximum=10_000),
+        default=25,
+        help="posterior draws",
+    )
+    parser.add_argument("--num-eval-episodes", type=integer(minimum=1, maximum=100_000), default=8)
+    parser.add_argument("--expert-episodes", type=integer(minimum=1, maximum=100_000), default=50)
+    parser.add_argument("--seed", type=seed, default=0)
+    parser.add_argument(
+        "--output",
+        type=output_file(".json"),
+        default=Path("benchmarks/results/furuta_transfer.json"),
+    )
+    return parser
+
+
+def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
+    """The checked arguments; a malformed invocation exits with status 2 and one line.
+
+    The labels' check imports the Furuta domain (no torch), after parsing.
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    refuse_repeats(parser, "--train", args.train)
+    from envs.furuta import FurutaDomain
+
+    family = FurutaDomain().family
+    for label in args.train:
+        try:
+            family.get_context(label)
+        except (KeyError, ValueError, TypeError, IndexError):
+            parser.error(f"argument --train: the Furuta pendulum has no context {label!r}")
+    return args
+
+
+if __name__ == "__main__":
+    # --help and malformed arguments are answered before the imports below (torch alone takes
+    # seconds): `python -X importtime -m benchmarks.bench_furuta_transfer --help`.
+    exit_quietly_on_interrupt(PROG)
+    parse_arguments()
+
+# ruff: noqa: E402  (the imports below come after the early parse above, on purpose)
 import torch
 
 import envs  # noqa: F401  (registers the domains)
@@ -138,26 +220,7 @@ def measure_bbb_transfer(domain: FurutaDomain, train_label: str, args: argparse.
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--train", nargs="+", default=["0", "2", "3", "5", "6"], help="labels")
-    parser.add_argument("--num-demos", type=int, default=40)
-    # 0.2 of the +-48 V range is about 10 V of noise: enough for the demonstrations to visit the
-    # states a slightly wrong learner reaches. Much more noise can leave the heavy-tip policies
-    # unable to swing up even on their own context (``--action-noise 0.5`` measures it).
-    parser.add_argument("--action-noise", type=float, default=0.2, help="DART noise std")
-    parser.add_argument("--window", type=int, default=2)
-    parser.add_argument("--hidden", type=int, nargs="+", default=[128, 128])
-    parser.add_argument("--noise-scale", type=float, default=0.01)
-    parser.add_argument("--epochs", type=int, default=100)
-    parser.add_argument("--batch-size", type=int, default=256)
-    parser.add_argument("--num-samples", type=int, default=25, help="posterior draws")
-    parser.add_argument("--num-eval-episodes", type=int, default=8)
-    parser.add_argument("--expert-episodes", type=int, default=50)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument(
-        "--output", type=Path, default=Path("benchmarks/results/furuta_transfer.json")
-    )
-    args = parser.parse_args(argv)
+    args = parse_arguments(argv)
     torch.set_num_threads(1)
     domain = FurutaDomain()
     report = {
@@ -194,4 +257,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(PROG, main))

@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -43,6 +44,39 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from checks.cli import CommandParser, exit_quietly_on_interrupt, integer, output_file, run_command
+
+PROG = "python -m benchmarks.bench_gp"
+# Upper bounds refuse typos that would run for days or exhaust memory (a 10^9-episode run);
+# they are far above any setting the benchmarks use.
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (light: nothing heavy is imported to build or parse it)."""
+    parser = CommandParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes, few repeats (~1 min)")
+    parser.add_argument(
+        "--threads",
+        type=integer(minimum=1, maximum=os.cpu_count() or 1),
+        default=1,
+        help="torch.set_num_threads, at most the machine's cores (default 1)",
+    )
+    parser.add_argument(
+        "--output",
+        type=output_file(".json"),
+        default=Path("benchmarks/results/gp.json"),
+        help="JSON file",
+    )
+    return parser
+
+
+if __name__ == "__main__":
+    # --help and malformed arguments are answered before the imports below (torch alone takes
+    # seconds): `python -X importtime -m benchmarks.bench_gp --help`.
+    exit_quietly_on_interrupt(PROG)
+    build_parser().parse_args()
+
+# ruff: noqa: E402  (the imports below come after the early parse above, on purpose)
 import torch
 
 from benchmarks.machine import describe_machine, finish_machine
@@ -478,15 +512,7 @@ def run_gp_benchmark(
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="small sizes, few repeats (~1 min)")
-    parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (default 1)")
-    parser.add_argument(
-        "--output", type=Path, default=Path("benchmarks/results/gp.json"), help="JSON file"
-    )
-    args = parser.parse_args(argv)
-    if args.threads < 1:
-        parser.error("--threads must be >= 1")
+    args = build_parser().parse_args(argv)
     torch.set_num_threads(args.threads)
     config = GPBenchmarkConfig.quick() if args.quick else GPBenchmarkConfig()
     results = run_gp_benchmark(config)
@@ -498,4 +524,4 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(PROG, main))

@@ -35,6 +35,48 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from checks.cli import (
+    CommandParser,
+    exit_quietly_on_interrupt,
+    integer,
+    output_file,
+    run_command,
+    seed,
+)
+
+PROG = "python -m benchmarks.bench_low_dim_envs"
+# Upper bounds refuse typos that would run for days or exhaust memory (a 10^9-episode run);
+# they are far above any setting the benchmarks use.
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (light: nothing heavy is imported to build or parse it)."""
+    parser = CommandParser(prog=PROG, description=__doc__.splitlines()[0])
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true", help="small sizes and repeats")
+    mode.add_argument("--smoke", action="store_true", help="tiny sizes, one repeat (a test)")
+    parser.add_argument(
+        "--furuta-episodes",
+        type=integer(minimum=1, maximum=1_000_000),
+        default=None,
+        help="episodes per context",
+    )
+    parser.add_argument("--seed", type=seed, default=12345)
+    parser.add_argument(
+        "--output",
+        type=output_file(".json"),
+        default=Path("benchmarks/results/low_dim_envs.json"),
+    )
+    return parser
+
+
+if __name__ == "__main__":
+    # --help and malformed arguments are answered before the imports below (torch alone takes
+    # seconds): `python -X importtime -m benchmarks.bench_low_dim_envs --help`.
+    exit_quietly_on_interrupt(PROG)
+    build_parser().parse_args()
+
+# ruff: noqa: E402  (the imports below come after the early parse above, on purpose)
 import gymnasium as gym
 import numpy as np
 
@@ -235,13 +277,7 @@ def lqr_regret(masses: list[float] | None = None) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="small sizes and repeats")
-    parser.add_argument("--smoke", action="store_true", help="tiny sizes, one repeat (a test)")
-    parser.add_argument("--furuta-episodes", type=int, default=None, help="episodes per context")
-    parser.add_argument("--seed", type=int, default=12345)
-    parser.add_argument("--output", type=Path, default=Path("benchmarks/results/low_dim_envs.json"))
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     repeats = 1 if args.smoke else 3 if args.quick else 7
     furuta_episodes = args.furuta_episodes or (2 if args.smoke else 30 if args.quick else 1000)
     step_sizes, furuta_sizes = (
@@ -304,4 +340,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(PROG, main))

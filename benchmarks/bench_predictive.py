@@ -42,6 +42,49 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from checks.cli import (
+    CommandParser,
+    exit_quietly_on_interrupt,
+    integer,
+    number,
+    output_file,
+    run_command,
+)
+
+PROG = "python -m benchmarks.bench_predictive"
+# Upper bounds refuse typos that would run for days or exhaust memory (a 10^9-episode run);
+# they are far above any setting the benchmarks use.
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (light: nothing heavy is imported to build or parse it)."""
+    parser = CommandParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--output", type=output_file(".json"), default=Path("benchmarks/results/predictive.json")
+    )
+    parser.add_argument(
+        "--rounds",
+        type=integer(minimum=1, maximum=10_000),
+        default=20,
+        help="rotating rounds per case",
+    )
+    parser.add_argument(
+        "--block-seconds",
+        type=number(positive=True, maximum=60.0),
+        default=0.03,
+        help="target seconds of one block of calls",
+    )
+    parser.add_argument("--skip-svi", action="store_true", help="skip the SVI steps/s part")
+    return parser
+
+
+if __name__ == "__main__":
+    # --help and malformed arguments are answered before the imports below (torch alone takes
+    # seconds): `python -X importtime -m benchmarks.bench_predictive --help`.
+    exit_quietly_on_interrupt(PROG)
+    build_parser().parse_args()
+
+# ruff: noqa: E402  (the imports below come after the early parse above, on purpose)
 import pyro
 import torch
 from pyro.infer import Predictive
@@ -401,14 +444,7 @@ def run_predictive_benchmark(
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--output", type=Path, default=Path("benchmarks/results/predictive.json"))
-    parser.add_argument("--rounds", type=int, default=20, help="rotating rounds per case")
-    parser.add_argument(
-        "--block-seconds", type=float, default=0.03, help="target seconds of one block of calls"
-    )
-    parser.add_argument("--skip-svi", action="store_true", help="skip the SVI steps/s part")
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     results = run_predictive_benchmark(
         rounds=args.rounds, block_seconds=args.block_seconds, include_svi=not args.skip_svi
     )
@@ -420,4 +456,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(PROG, main))

@@ -58,6 +58,39 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from benchmarks.machine import git_revision
+from checks.cli import CommandParser, exit_quietly_on_interrupt, output_file, run_command
+
+PROG = "python -m benchmarks.bench_rollouts"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (light: nothing heavy is imported to build or parse it)."""
+    parser = CommandParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats (about 20 s)")
+    parser.add_argument(
+        "--baseline-rev",
+        type=git_revision,
+        default=None,
+        help="also time this git revision's path",
+    )
+    parser.add_argument("--no-profile", action="store_true", help="skip the cProfile pass")
+    parser.add_argument(
+        "--output",
+        type=output_file(".json"),
+        default=Path("benchmarks/results/rollouts.json"),
+        help="JSON file",
+    )
+    return parser
+
+
+if __name__ == "__main__":
+    # --help and malformed arguments are answered before the imports below (torch alone takes
+    # seconds): `python -X importtime -m benchmarks.bench_rollouts --help`.
+    exit_quietly_on_interrupt(PROG)
+    build_parser().parse_args()
+
+# ruff: noqa: E402  (the imports below come after the early parse above, on purpose)
 import numpy as np
 import torch
 
@@ -590,14 +623,7 @@ def format_table(results: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="fewer repeats (about 20 s)")
-    parser.add_argument("--baseline-rev", default=None, help="also time this git revision's path")
-    parser.add_argument("--no-profile", action="store_true", help="skip the cProfile pass")
-    parser.add_argument(
-        "--output", type=Path, default=Path("benchmarks/results/rollouts.json"), help="JSON file"
-    )
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     config = RolloutBenchmarkConfig.quick() if args.quick else RolloutBenchmarkConfig()
     config = replace(config, baseline_rev=args.baseline_rev)
     if args.no_profile:
@@ -611,4 +637,4 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(PROG, main))

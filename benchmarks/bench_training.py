@@ -37,6 +37,82 @@ from collections.abc import Sequence
 from dataclasses import fields, replace
 from pathlib import Path
 
+from benchmarks.machine import git_revision
+from checks.cli import (
+    CommandParser,
+    exit_quietly_on_interrupt,
+    integer,
+    number,
+    output_file,
+    refuse_repeats,
+    run_command,
+)
+
+PROG = "python -m benchmarks.bench_training"
+# Upper bounds refuse typos that would run for days or exhaust memory (a 10^9-episode run);
+# they are far above any setting the benchmarks use.
+
+FAMILIES = ("bbb", "mc_dropout", "thakur2019")
+"""The families :func:`make_cases` measures (named here so that the parser needs no torch)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (light: nothing heavy is imported to build or parse it)."""
+    parser = CommandParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--output", type=output_file(".json"), default=Path("benchmarks/results/training.json")
+    )
+    parser.add_argument(
+        "--repeats",
+        type=integer(minimum=1, maximum=1000),
+        default=5,
+        help="fits per path and family",
+    )
+    parser.add_argument(
+        "--epochs",
+        type=integer(minimum=1, maximum=100_000),
+        default=3,
+        help="epochs per measured fit",
+    )
+    parser.add_argument(
+        "--min-run-time",
+        type=number(positive=True, maximum=3600.0),
+        default=2.0,
+        help="seconds per step timing",
+    )
+    parser.add_argument(
+        "--baseline-rev",
+        type=git_revision,
+        default=None,
+        help="also time the fit routine of this git revision",
+    )
+    parser.add_argument(
+        "--full-fit",
+        action="append",
+        choices=FAMILIES,
+        default=[],
+        metavar="FAMILY",
+        help=f"also time one whole default-length fit of FAMILY ({', '.join(FAMILIES)}; "
+        "repeatable)",
+    )
+    return parser
+
+
+def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
+    """The checked arguments; a malformed invocation exits with status 2 and one line."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    refuse_repeats(parser, "--full-fit", args.full_fit)
+    return args
+
+
+if __name__ == "__main__":
+    # --help and malformed arguments are answered before the imports below (torch alone takes
+    # seconds): `python -X importtime -m benchmarks.bench_training --help`.
+    exit_quietly_on_interrupt(PROG)
+    parse_arguments()
+
+# ruff: noqa: E402  (the imports below come after the early parse above, on purpose)
 import pyro
 import torch
 from torch.utils import benchmark
@@ -359,22 +435,7 @@ def run_training_benchmark(
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--output", type=Path, default=Path("benchmarks/results/training.json"))
-    parser.add_argument("--repeats", type=int, default=5, help="fits per path and family")
-    parser.add_argument("--epochs", type=int, default=3, help="epochs per measured fit")
-    parser.add_argument("--min-run-time", type=float, default=2.0, help="seconds per step timing")
-    parser.add_argument(
-        "--baseline-rev", default=None, help="also time the fit routine of this git revision"
-    )
-    parser.add_argument(
-        "--full-fit",
-        action="append",
-        default=[],
-        metavar="FAMILY",
-        help="also time one whole default-length fit of FAMILY (repeatable)",
-    )
-    args = parser.parse_args(argv)
+    args = parse_arguments(argv)
     results = run_training_benchmark(
         repeats=args.repeats,
         epochs=args.epochs,
@@ -395,4 +456,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_command(PROG, main))

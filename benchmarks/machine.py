@@ -15,6 +15,7 @@ under its own key.
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import subprocess
@@ -51,6 +52,22 @@ def read_git_state() -> dict[str, Any]:
         }
     except (OSError, subprocess.CalledProcessError):
         return {"git_sha": None, "git_tracked_changes": None}
+
+
+def git_revision(text: str) -> str:
+    """An argparse ``type``: a revision of this repository that names a commit (``HEAD~3``, a
+    SHA, a branch), checked with ``git rev-parse`` before the benchmark runs."""
+    try:
+        subprocess.run(
+            ["git", "rev-parse", "--verify", "--quiet", f"{text}^{{commit}}"],
+            capture_output=True,
+            check=True,
+            cwd=REPO_ROOT,
+            timeout=30,
+        )
+    except (OSError, subprocess.SubprocessError):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a commit of this repository") from None
+    return text
 
 
 def list_busy_processes(limit: int = 6) -> list[dict[str, Any]]:

@@ -39,42 +39,83 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 from benchmarks.suite import default_output, format_run_header, run_suite
 from benchmarks.suite_config import SECTIONS, BenchmarkSuiteConfig
 from benchmarks.summary_table import SummaryRow, collect_rows, format_summary_table
-from benchmarks.timing import write_json
+from checks.cli import CommandParser, existing_file, output_file, refuse_repeats, run_command
+
+PROG = "python -m benchmarks"
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m benchmarks", description=__doc__.split("\n\n")[0]
-    )
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (light: what it imports does not import torch or the envs)."""
+    parser = CommandParser(prog=PROG, description=__doc__.split("\n\n")[0])
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--quick", action="store_true", help="a few minutes: a smoke check")
     group.add_argument("--smoke", action="store_true", help="seconds: tiny sizes, structure only")
-    parser.add_argument("--only", nargs="+", choices=SECTIONS, default=None, help="sections to run")
-    parser.add_argument("--output", type=Path, default=None, help="summary JSON path")
+    parser.add_argument(
+        "--only",
+        nargs="+",
+        choices=SECTIONS,
+        default=None,
+        metavar="SECTION",
+        help=f"sections to run, each once ({', '.join(SECTIONS)})",
+    )
+    parser.add_argument(
+        "--output", type=output_file(".json"), default=None, help="summary JSON path"
+    )
     parser.add_argument("--note", default=None, help="stored with the machine (what else ran)")
     parser.add_argument("--verbose", action="store_true", help="show the benchmarks' own output")
     parser.add_argument(
         "--from-json",
-        type=Path,
+        type=existing_file,
         default=None,
         metavar="SUMMARY",
         help="run nothing: print the table of a saved summary (its rows rebuilt by this version)",
     )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
+    refuse_repeats(parser, "--only", args.only)
     if args.from_json is not None:
-        summary = json.loads(args.from_json.read_text())
-        print(format_run_header(summary))
+        given = [
+            option
+            for option, value in (
+                ("--quick", args.quick),
+                ("--smoke", args.smoke),
+                ("--only", args.only),
+                ("--output", args.output),
+                ("--note", args.note),
+            )
+            if value
+        ]
+        if given:
+            parser.error(f"argument --from-json: not allowed with {' '.join(given)}")
+        try:
+            summary = json.loads(args.from_json.read_text(encoding="utf-8"))
+            header = format_run_header(summary)
+            rows = collect_rows(summary["sections"])
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
+            parser.error(
+                f"argument --from-json: {args.from_json} is not a benchmark summary ({err!r})"
+            )
+        print(header)
         print()
-        print(format_summary_table(collect_rows(summary["sections"])))
+        print(format_summary_table(rows))
         return 0
+    return run_command(PROG, lambda: _run(args, argv))
+
+
+def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
+    from benchmarks.timing import write_json  # imports the envs: after parsing
+
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
     config = BenchmarkSuiteConfig.for_mode(mode, sections=args.only)
-    command = " ".join(["python -m benchmarks", *(sys.argv[1:] if argv is None else argv)])
+    command = " ".join([PROG, *(sys.argv[1:] if argv is None else argv)])
     summary = run_suite(config, note=args.note, command=command, verbose=args.verbose)
     print(format_run_header(summary))
     print()

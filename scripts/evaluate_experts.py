@@ -38,6 +38,82 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from checks.cli import (
+    CommandParser,
+    existing_directory,
+    exit_quietly_on_interrupt,
+    output_directory,
+    refuse_repeats,
+    run_command,
+)
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+PROG = "scripts/evaluate_experts.py"
+DOMAINS = ("HalfCheetah", "Swimmer")
+
+
+def parse_label_range(text: str) -> list[str]:
+    """``"0-9"`` (or ``"3"``) as the labels ``["0", ..., "9"]``; argparse type."""
+    lo, dash, hi = text.partition("-")
+    if not (lo.isdigit() and (hi.isdigit() if dash else not hi)) or int(hi or lo) < int(lo):
+        raise argparse.ArgumentTypeError(f"expected LO-HI or N with LO <= HI, got {text!r}")
+    return [str(i) for i in range(int(lo), int(hi or lo) + 1)]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (light: nothing heavy is imported to build or parse it)."""
+    parser = CommandParser(prog=PROG, description=__doc__.split("\n")[0])
+    parser.add_argument("--domains", nargs="+", choices=DOMAINS, default=list(DOMAINS))
+    parser.add_argument(
+        "--contexts",
+        type=parse_label_range,
+        default=parse_label_range("0-9"),
+        metavar="LO-HI",
+        help="the contexts to run every expert in (default 0-9)",
+    )
+    parser.add_argument(
+        "--out-dir", type=output_directory, default=REPO_ROOT / "reports" / "experts"
+    )
+    parser.add_argument(
+        "--experts-dir",
+        type=existing_directory,
+        default=None,
+        help="a folder with <Domain>/context-*.json experts (default: the committed experts)",
+    )
+    parser.add_argument(
+        "--cache-dir", type=output_directory, default=REPO_ROOT / "runs" / "expert-evaluation"
+    )
+    parser.add_argument("--no-cache", action="store_true", help="evaluate every expert again")
+    return parser
+
+
+def parse_arguments(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The checked arguments; a malformed invocation exits with status 2 and one line.
+
+    Only the context labels' check imports the envs (no torch), after parsing.
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    refuse_repeats(parser, "--domains", args.domains)
+    from envs.domains import get_domain
+
+    for domain_name in args.domains:
+        family = get_domain(domain_name).family
+        for label in args.contexts:
+            try:
+                family.get_context(label)
+            except (KeyError, ValueError, TypeError, IndexError):
+                parser.error(f"argument --contexts: {domain_name} has no context {label!r}")
+    return args
+
+
+if __name__ == "__main__":
+    # --help and malformed arguments are answered before the imports below (MuJoCo and the
+    # envs take most of a second): `python -X importtime scripts/evaluate_experts.py --help`.
+    exit_quietly_on_interrupt(PROG)
+    parse_arguments()
+
+# ruff: noqa: E402  (the imports below come after the early parse above, on purpose)
 import mujoco
 import numpy as np
 
@@ -45,7 +121,6 @@ from envs.atomic import atomic_write_text
 from envs.domains import get_domain
 from envs.experts import list_expert_paths, load_expert
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 EVAL_SEEDS = tuple(range(10_000, 10_010))
 NUM_STEPS = 1000
 
@@ -150,17 +225,14 @@ def training_summary(report: dict[str, Any], experts_dir: str | None) -> list[st
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--domains", nargs="+", default=["HalfCheetah", "Swimmer"])
-    parser.add_argument("--contexts", default="0-9", help="labels, e.g. 0-9")
-    parser.add_argument("--out-dir", default=str(REPO_ROOT / "reports" / "experts"))
-    parser.add_argument("--experts-dir", default=None, help="default: the committed experts")
-    parser.add_argument("--cache-dir", default=str(REPO_ROOT / "runs" / "expert-evaluation"))
-    parser.add_argument("--no-cache", action="store_true", help="evaluate every expert again")
-    args = parser.parse_args(argv)
+    args = parse_arguments(argv)
+    return run_command(PROG, lambda: evaluate(args))
+
+
+def evaluate(args: argparse.Namespace) -> int:
+    """Score every expert on every context and write the reports (arguments checked)."""
     cache_dir = None if args.no_cache else Path(args.cache_dir)
-    lo, _, hi = args.contexts.partition("-")
-    labels = [str(i) for i in range(int(lo), int(hi or lo) + 1)]
+    labels = args.contexts
     out_dir = Path(args.out_dir)
 
     report: dict[str, Any] = {"seeds": list(EVAL_SEEDS), "num_steps": NUM_STEPS, "domains": {}}

@@ -48,6 +48,100 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from checks.cli import (
+    CommandParser,
+    exit_quietly_on_interrupt,
+    integer,
+    output_directory,
+    refuse_repeats,
+    run_command,
+)
+
+PROG = "scripts/train_experts.py"
+DOMAINS = ("HalfCheetah", "Swimmer")
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def parse_labels(text: str) -> list[str]:
+    """``"0-9"``, ``"0,3,5"`` or a mix (``"0-2,7"``) as context labels; argparse type."""
+    labels: list[str] = []
+    for part in text.split(","):
+        lo, dash, hi = part.partition("-")
+        if not (lo.isdigit() and (hi.isdigit() if dash else not hi)) or int(hi or lo) < int(lo):
+            raise argparse.ArgumentTypeError(f"expected labels such as 0-9 or 0,3,5, got {text!r}")
+        labels.extend(str(i) for i in range(int(lo), int(hi or lo) + 1))
+    return labels
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (light: nothing heavy is imported to build or parse it)."""
+    parser = CommandParser(prog=PROG, description=__doc__.split("\n")[0])
+    parser.add_argument("--domains", nargs="+", choices=DOMAINS, default=list(DOMAINS))
+    parser.add_argument(
+        "--contexts",
+        type=parse_labels,
+        default=parse_labels("0-9"),
+        metavar="LABELS",
+        help="context labels, e.g. 0-9 or 0,3,5 (default 0-9)",
+    )
+    parser.add_argument(
+        "--out-dir",
+        type=output_directory,
+        default=None,
+        help="where the experts go (default: the committed experts' folder, envs/experts)",
+    )
+    parser.add_argument(
+        "--work-dir", type=output_directory, default=REPO_ROOT / "runs" / "expert-training"
+    )
+    parser.add_argument(
+        "--max-attempts",
+        type=integer(minimum=1, maximum=3),
+        default=2,
+        help="attempts per expert, one training seed each (of the 3 listed; default 2)",
+    )
+    parser.add_argument(
+        "--total-timesteps",
+        type=integer(minimum=1),
+        default=None,
+        help="override (smoke runs only)",
+    )
+    parser.add_argument(
+        "--checkpoint-every",
+        type=integer(minimum=1),
+        default=None,
+        help="override (smoke runs only)",
+    )
+    return parser
+
+
+def parse_arguments(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The checked arguments; a malformed invocation exits with status 2 and one line.
+
+    Only the context labels' check imports the envs (no torch), after parsing.
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    refuse_repeats(parser, "--domains", args.domains)
+    refuse_repeats(parser, "--contexts", args.contexts)
+    from envs.domains import get_domain
+
+    for domain_name in args.domains:
+        family = get_domain(domain_name).family
+        for label in args.contexts:
+            try:
+                family.get_context(label)
+            except (KeyError, ValueError, TypeError, IndexError):
+                parser.error(f"argument --contexts: {domain_name} has no context {label!r}")
+    return args
+
+
+if __name__ == "__main__":
+    # --help and malformed arguments are answered before the imports below (torch and
+    # stable-baselines3 take seconds): `python -X importtime scripts/train_experts.py --help`.
+    exit_quietly_on_interrupt(PROG)
+    parse_arguments()
+
+# ruff: noqa: E402  (the imports below come after the early parse above, on purpose)
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -74,7 +168,6 @@ from envs.experts import (
 )
 from envs.experts.check_data import CHECK_SEED, CHECK_STEPS, check_data_path, record_check_data
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 EVAL_SEEDS = tuple(range(10_000, 10_010))  # own-context score: 10 deterministic episodes
 EXPORT_TOLERANCE = 1e-5
 PROGRESS_SEEDS = (20_000, 20_001, 20_002)  # progress evaluation (never the scoring seeds)
@@ -648,40 +741,24 @@ def run_job(
         return f"exported (mean return {score:.1f}, passed {score >= config.quality_bar})"
 
 
-def parse_labels(text: str) -> list[str]:
-    labels: list[str] = []
-    for part in text.split(","):
-        if "-" in part:
-            lo, hi = part.split("-")
-            labels.extend(str(i) for i in range(int(lo), int(hi) + 1))
-        elif part:
-            labels.append(part)
-    return labels
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--domains", nargs="+", default=["HalfCheetah", "Swimmer"])
-    parser.add_argument("--contexts", default="0-9", help="labels, e.g. 0-9 or 0,3,5")
-    parser.add_argument("--out-dir", default=str(expert_directory()))
-    parser.add_argument("--work-dir", default=str(REPO_ROOT / "runs" / "expert-training"))
-    parser.add_argument("--max-attempts", type=int, default=2)
-    parser.add_argument(
-        "--total-timesteps", type=int, default=None, help="override (smoke runs only)"
-    )
-    parser.add_argument(
-        "--checkpoint-every", type=int, default=None, help="override (smoke runs only)"
-    )
-    args = parser.parse_args(argv)
-    jobs = [(d, label) for d in args.domains for label in parse_labels(args.contexts)]
-    for domain_name, label in jobs:
-        config = default_training_config(domain_name)
-        if args.total_timesteps is not None:
-            config = dataclasses.replace(config, total_timesteps=args.total_timesteps)
-        if args.checkpoint_every is not None:
-            config = dataclasses.replace(config, checkpoint_every=args.checkpoint_every)
-        status = run_job(domain_name, label, config, args)
-        log(f"{domain_name} context {label}: {status}")
+    args = parse_arguments(argv)
+    return run_command(PROG, lambda: train(args))
+
+
+def train(args: argparse.Namespace) -> int:
+    """Run every job (arguments checked)."""
+    if args.out_dir is None:
+        args.out_dir = expert_directory()
+    for domain_name in args.domains:
+        for label in args.contexts:
+            config = default_training_config(domain_name)
+            if args.total_timesteps is not None:
+                config = dataclasses.replace(config, total_timesteps=args.total_timesteps)
+            if args.checkpoint_every is not None:
+                config = dataclasses.replace(config, checkpoint_every=args.checkpoint_every)
+            status = run_job(domain_name, label, config, args)
+            log(f"{domain_name} context {label}: {status}")
     return 0
 
 
