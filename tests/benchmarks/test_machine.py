@@ -83,11 +83,22 @@ def test_the_bench_modules_are_all_found():
 @pytest.mark.parametrize("name", RECORDING_MODULES)
 def test_every_benchmark_records_the_shared_machine(name):
     module = importlib.import_module(f"benchmarks.{name}")
-    assert getattr(module, "describe_machine", None) is machine_module.describe_machine
-    assert getattr(module, "finish_machine", None) is machine_module.finish_machine
+    tree = ast.parse(inspect.getsource(module))
+    # Imported from benchmarks.machine, at the top or inside main (a CLI that answers --help
+    # before its heavy imports), and never shadowed by a function of its own.
+    imported = {
+        alias.asname or alias.name
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ImportFrom) and node.module == "benchmarks.machine"
+        for alias in node.names
+    }
+    assert {"describe_machine", "finish_machine"} <= imported, name
+    for function in ("describe_machine", "finish_machine"):
+        bound = getattr(module, function, None)
+        assert bound is None or bound is getattr(machine_module, function), (name, function)
 
     calls = set()
-    for node in ast.walk(ast.parse(inspect.getsource(module))):
+    for node in ast.walk(tree):
         if isinstance(node, ast.Call):
             func = node.func
             calls.add(
