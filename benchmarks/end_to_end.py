@@ -5,14 +5,13 @@ Each job runs in a fresh process with one BLAS thread, as ``make run`` runs the 
 
 from __future__ import annotations
 
-import importlib
 import os
-import pkgutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,30 +32,27 @@ class StudyJob:
     profile: str
     argv: tuple[str, ...]
     """Arguments after the Python interpreter."""
+    fresh_run_dir: bool = False
+    """Append ``--out DIR --cache-dir DIR`` with new, empty directories to every repeat, so that
+    no repeat resumes an earlier one's run or reuses its cached fits."""
 
 
-def discover_study_jobs(profiles: Sequence[str], *, package: str = "studies") -> list[StudyJob]:
-    """The ``profiles`` of every study module in ``package`` that declares them.
+def discover_study_jobs(
+    profiles: Sequence[str], *, workers: int = 2, studies: Mapping[str, Any] | None = None
+) -> list[StudyJob]:
+    """The ``profiles`` of every registered study (:mod:`studies.registry`) that declares them,
+    each run through the runner's CLI: ``python -m studies run STUDY --profile P --workers N``
+    (without a report or progress bar), in a fresh run directory and cache per repeat."""
+    from studies.registry import STUDIES, get_study
 
-    The convention of the studies: a study module declares a module-level mapping ``PROFILES`` from
-    profile name (``"smoke"``, ``"default"``, ``"paper"``) to its config, and its CLI (``python -m
-    studies.<name>``) takes ``--profile NAME``. Modules without ``PROFILES`` (such as the
-    quickstart) are not studies and are skipped; the main job is timed separately. No study declares
-    profiles yet, so for now this finds nothing.
-    """
-    root = importlib.import_module(package)
     jobs = []
-    for info in sorted(pkgutil.iter_modules(root.__path__), key=lambda m: m.name):
-        if info.ispkg or info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"{package}.{info.name}")
-        declared = getattr(module, "PROFILES", None)
-        if not isinstance(declared, dict):
-            continue
+    for name in sorted(STUDIES if studies is None else studies):
+        declared = get_study(name).profiles if studies is None else studies[name]
         for profile in profiles:
             if profile in declared:
-                argv = ("-m", f"{package}.{info.name}", "--profile", profile)
-                jobs.append(StudyJob(study=info.name, profile=profile, argv=argv))
+                argv = ("-m", "studies", "run", name, "--profile", profile)
+                argv += ("--workers", str(workers), "--no-progress")
+                jobs.append(StudyJob(study=name, profile=profile, argv=argv, fresh_run_dir=True))
     return jobs
 
 
@@ -64,16 +60,21 @@ def time_study_job(job: StudyJob, *, repeats: int, cwd: Path = REPO_ROOT) -> dic
     """Wall time of ``repeats`` runs of the job in fresh processes (one thread, as ``make run``)."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     times, returncodes, error = [], [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        done = subprocess.run(
-            [sys.executable, *job.argv], cwd=cwd, env=env, capture_output=True, text=True
-        )
-        times.append(time.perf_counter() - start)
-        returncodes.append(done.returncode)
-        if done.returncode != 0:
-            error = done.stderr[-2000:]
-            break
+    with tempfile.TemporaryDirectory(prefix="unsure-end-to-end-") as scratch:
+        for repeat in range(repeats):
+            argv = list(job.argv)
+            if job.fresh_run_dir:
+                base = Path(scratch) / f"repeat-{repeat}"
+                argv += ["--out", str(base / "run"), "--cache-dir", str(base / "cache")]
+            start = time.perf_counter()
+            done = subprocess.run(
+                [sys.executable, *argv], cwd=cwd, env=env, capture_output=True, text=True
+            )
+            times.append(time.perf_counter() - start)
+            returncodes.append(done.returncode)
+            if done.returncode != 0:
+                error = done.stderr[-2000:]
+                break
     return {
         "study": job.study,
         "profile": job.profile,
@@ -91,7 +92,7 @@ def run_end_to_end(config: EndToEndSectionConfig, log: Callable[[str], None]) ->
     jobs = []
     if config.include_main_job:
         jobs.append(StudyJob(study="quickstart", profile="main job", argv=MAIN_JOB_ARGV))
-    jobs += discover_study_jobs(config.profiles)
+    jobs += discover_study_jobs(config.profiles, workers=config.study_workers)
     rows = []
     for job in jobs:
         log(f"  end to end: {' '.join(job.argv)} x {config.repeats}")

@@ -80,6 +80,8 @@ class EndToEndSectionConfig:
     """Time the main job (``python -m studies.quickstart``)."""
     profiles: tuple[str, ...] = ("smoke", "default")
     """Study profiles to time, for every study that declares them (:func:`discover_study_jobs`)."""
+    study_workers: int = 2
+    """``--workers`` of the study runs (one process per core of the 2-core reference machine)."""
     repeats: int = 3
     """Runs per job (the median is reported)."""
 

@@ -85,28 +85,23 @@ def test_smoke_run_writes_every_section_and_a_table(tmp_path, capsys):
     assert table in capsys.readouterr().out
 
 
-def test_study_profiles_are_discovered_and_timed(tmp_path, monkeypatch):
-    package = tmp_path / "toy_studies"
-    package.mkdir()
-    (package / "__init__.py").write_text("")
-    (package / "helper.py").write_text("VALUE = 1\n")  # no PROFILES: not a study
-    (package / "toy.py").write_text(
-        "import sys\n"
-        "PROFILES = {'smoke': None, 'default': None}\n"
-        "if __name__ == '__main__':\n"
-        "    sys.exit(0 if sys.argv[1:] == ['--profile', 'smoke'] else 3)\n"
-    )
-    monkeypatch.syspath_prepend(str(tmp_path))
-
-    jobs = discover_study_jobs(["smoke", "paper"], package="toy_studies")
-    assert jobs == [StudyJob("toy", "smoke", ("-m", "toy_studies.toy", "--profile", "smoke"))]
-    timed = time_study_job(jobs[0], repeats=2, cwd=tmp_path)
+def test_study_profiles_are_discovered_and_timed_through_the_runner_cli(tmp_path):
+    studies = {"toy": {"smoke": {}, "default": {}}, "other": {"paper": {}}}
+    jobs = discover_study_jobs(["smoke", "paper"], workers=1, studies=studies)
+    assert [(j.study, j.profile) for j in jobs] == [("other", "paper"), ("toy", "smoke")]
+    toy = jobs[1]
+    assert toy.argv[:6] == ("-m", "studies", "run", "toy", "--profile", "smoke")
+    assert toy.fresh_run_dir
+    timed = time_study_job(toy, repeats=2)
+    # Each repeat ran the whole study in its own run directory (a resumed run would be instant
+    # and would not be a measurement of the profile).
     assert timed["ok"] and timed["repeats"] == 2 and timed["returncodes"] == [0, 0]
     assert timed["wall_s_median"] > 0
+    assert ("toy", "smoke") in [(j.study, j.profile) for j in discover_study_jobs(["smoke"])]
 
-    failing = StudyJob("toy", "default", ("-m", "toy_studies.toy", "--profile", "default"))
+    failing = StudyJob("toy", "default", ("-m", "studies", "run", "toy", "--set", "bogus=1"))
     result = time_study_job(failing, repeats=2, cwd=tmp_path)
-    assert not result["ok"] and result["returncodes"] == [3]  # stops at the first failure
+    assert not result["ok"] and result["returncodes"] == [2]  # stops at the first failure
 
 
 def test_modes_and_sections_are_validated():
