@@ -561,7 +561,7 @@ def fit_svi(
     if not isinstance(config, SVIConfig):
         raise TypeError(f"fit_svi: config must be an SVIConfig, got {type(config).__name__}")
     seed = check_seed(seed, f"fit({type(policy).__name__})")
-    if config.warm_start and not bool(policy.is_fitted):
+    if config.warm_start and not policy.is_fitted:
         raise ValueError(
             f"fit_svi: warm_start=True continues from a fitted policy, but this "
             f"{type(policy).__name__} is not fitted; fit it once with warm_start=False"
@@ -580,11 +580,7 @@ def fit_svi(
     track_mse = config.snapshot == "best_minibatch_mse"
 
     with preserved_modes(policy), seeded(seed):
-        policy.is_fitted.fill_(False)
-        policy.input_normalizer.fit(x)
-        policy.output_normalizer.fit(y)
-        z = policy.input_normalizer.transform(x)
-        t = policy.output_normalizer.transform(y)
+        z, t = policy.prepare_training_data(x, y)  # from here on the policy is not fitted
         if not config.warm_start:
             policy.reset_parameters()
         policy.train()
@@ -639,7 +635,6 @@ def fit_svi(
         elapsed = time.perf_counter() - start
         if best_state is not None:
             policy.load_state_dict(best_state)
-        policy.is_fitted.fill_(True)
 
     details: dict[str, Any] = {
         "num_data": num_data,
@@ -659,9 +654,11 @@ def fit_svi(
         ).tolist(),
     }
     if track_mse:
-        details.update(
-            best_step=best_step, best_minibatch_mse=best_mse, minibatch_mse=tuple(mse_history)
-        )
+        details.update(best_step=best_step, best_minibatch_mse=best_mse)
+    # The saved fit record (JSON); the per-step MSE history only goes into the FitResult.
+    policy.fit_record = {"method": "svi", **details, "seed": seed}
+    if track_mse:
+        details["minibatch_mse"] = tuple(mse_history)
     return monitor.result("svi", **details)
 
 

@@ -4,6 +4,7 @@ from models.bbb import BBBConfig, BBBPolicy, bbb_paper_config
 from models.ensemble import DeepEnsembleConfig, DeepEnsemblePolicy
 from models.gp import ExactGPConfig, ExactGPPolicy, SparseGPConfig, SparseGPPolicy
 from models.mc_dropout import MCDropoutConfig, MCDropoutPolicy
+from models.policy import NotFittedError, Policy
 from models.predictive import PredictiveDistribution
 from models.protocol import Controller, PredictivePolicy
 from models.seeding import seed_everything
@@ -19,6 +20,8 @@ __all__ = [
     "ExactGPPolicy",
     "MCDropoutConfig",
     "MCDropoutPolicy",
+    "NotFittedError",
+    "Policy",
     "PredictiveDistribution",
     "PredictivePolicy",
     "SparseGPConfig",

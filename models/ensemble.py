@@ -30,8 +30,8 @@ from torch import Tensor, nn
 
 from checks import check_num_samples, check_seed
 from models.io import register_policy_kind
+from models.policy import Policy
 from models.predictive import PredictiveDistribution
-from models.standardized_policy import StandardizedPolicy
 from models.validation import as_tensor_2d, seeded
 
 __all__ = [
@@ -208,7 +208,7 @@ def _mixture(
 
 
 @register_policy_kind("deep_ensemble")
-class DeepEnsemblePolicy(StandardizedPolicy):
+class DeepEnsemblePolicy(Policy):
     """Deep ensemble of `K` Gaussian-NLL MLPs behind the predictive-policy contract.
 
     Fitted by ``inference.fit`` (see ``inference.ensemble``): all members train at once, each
@@ -290,15 +290,6 @@ class DeepEnsemblePolicy(StandardizedPolicy):
         seed = check_seed(seed, "DeepEnsemblePolicy.controller")
         self._check_fitted()
         return DeepEnsembleController(self, num_samples=num_samples, seed=seed)
-
-    # -- save / load --------------------------------------------------------------------------
-
-    def config_dict(self) -> dict[str, Any]:
-        return self._base_config_dict()
-
-    @classmethod
-    def from_config_dict(cls, config: dict[str, Any]) -> DeepEnsemblePolicy:
-        return cls._from_base_config_dict(config)
 
 
 class DeepEnsembleController:

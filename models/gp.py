@@ -41,8 +41,8 @@ from torch import Tensor
 
 from checks import check_num_samples, check_seed
 from models.io import register_policy_kind
+from models.policy import Policy
 from models.predictive import PredictiveDistribution
-from models.standardized_policy import StandardizedPolicy
 from models.validation import as_tensor_2d, preserved_modes, seeded
 
 __all__ = [
@@ -474,9 +474,9 @@ def _assemble_predictive(
     return PredictiveDistribution(mean=mean, std=std, samples=samples, epistemic_std=f_var.sqrt())
 
 
-class _GPPolicyBase(StandardizedPolicy):
+class _GPPolicyBase(Policy):
     """Prediction, hyperparameter access and the assembly of the predictive distribution
-    (normalisers, fit record and the saved config's common part: :class:`StandardizedPolicy`).
+    (normalisers, fit record and the saved layout: :class:`~models.policy.Policy`).
 
     A subclass sets ``config_class`` and provides ``model`` (a batch of `A` GPyTorch GPs),
     ``likelihood``, :meth:`solver_settings` and :meth:`hyperparameters`.
@@ -642,6 +642,7 @@ class ExactGPPolicy(_GPPolicyBase):
 
     config_class = ExactGPConfig
     config: ExactGPConfig
+    saved_sizes = ("num_train_points",)
     train_inputs_z: Tensor
     train_targets_z: Tensor
 
@@ -727,18 +728,12 @@ class ExactGPPolicy(_GPPolicyBase):
 
     # -- save / load --------------------------------------------------------------------------
 
-    def config_dict(self) -> dict[str, Any]:
-        out = self._base_config_dict()
-        out["num_train_points"] = self.num_train_points
-        return out
+    def _saved_size_values(self) -> dict[str, int]:
+        return {"num_train_points": self.num_train_points}
 
-    @classmethod
-    def from_config_dict(cls, config: dict[str, Any]) -> ExactGPPolicy:
-        policy = cls._from_base_config_dict(config)
-        n = int(config["num_train_points"])
-        policy.train_inputs_z = torch.zeros(n, policy.input_dim, dtype=policy.dtype)
-        policy.train_targets_z = torch.zeros(policy.action_dim, n, dtype=policy.dtype)
-        return policy
+    def _restore_sizes(self, *, num_train_points: int) -> None:
+        self.train_inputs_z = torch.zeros(num_train_points, self.input_dim, dtype=self.dtype)
+        self.train_targets_z = torch.zeros(self.action_dim, num_train_points, dtype=self.dtype)
 
     def load_state_dict(self, state_dict: dict[str, Tensor], strict: bool = True, assign=False):
         result = super().load_state_dict(state_dict, strict=strict, assign=assign)
@@ -896,6 +891,7 @@ class SparseGPPolicy(_GPPolicyBase):
 
     config_class = SparseGPConfig
     config: SparseGPConfig
+    saved_sizes = ("num_inducing_used",)
 
     def __init__(
         self,
@@ -969,19 +965,17 @@ class SparseGPPolicy(_GPPolicyBase):
         self._check_fitted()
         return SparseGPController(self, num_samples=num_samples, seed=seed)
 
-    def config_dict(self) -> dict[str, Any]:
-        out = self._base_config_dict()
-        out["num_inducing_used"] = self.num_inducing
-        return out
+    # -- save / load --------------------------------------------------------------------------
 
-    @classmethod
-    def from_config_dict(cls, config: dict[str, Any]) -> SparseGPPolicy:
-        policy = cls._from_base_config_dict(config)
-        m = int(config["num_inducing_used"])
-        if m != policy.num_inducing:
-            policy.build(torch.zeros(policy.action_dim, m, policy.input_dim, dtype=policy.dtype))
-        policy.eval()
-        return policy
+    def _saved_size_values(self) -> dict[str, int]:
+        return {"num_inducing_used": self.num_inducing}
+
+    def _restore_sizes(self, *, num_inducing_used: int) -> None:
+        if num_inducing_used != self.num_inducing:
+            self.build(
+                torch.zeros(self.action_dim, num_inducing_used, self.input_dim, dtype=self.dtype)
+            )
+            self.eval()
 
 
 class SparseGPController(_GPControllerBase):

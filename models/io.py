@@ -42,7 +42,10 @@ __all__ = [
     "save_policy",
 ]
 
-_FORMAT_VERSION = 1
+# 2: every family saves one layout (models.policy.Policy.config_dict: the config under "model",
+# the fit record, which is the fitted flag, and the sizes its tensors need). Format 1 kept the
+# Pyro MLP policies' config under "config" and their fitted flag in the weights.
+_FORMAT_VERSION = 2
 _CONFIG_FILE = "policy.json"
 _WEIGHTS_FILE = "weights.safetensors"
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -340,7 +343,9 @@ def _read_policy_json(config_path: Path) -> dict[str, Any]:
     ):
         raise PolicyLoadError(
             config_path,
-            f"unsupported format version {meta.get('format_version')!r} in {config_path}",
+            f"unsupported format version {meta.get('format_version')!r} in {config_path} "
+            f"(this version reads format version {_FORMAT_VERSION}: fit the policy again and "
+            "save it)",
         )
     kind = meta.get("kind")
     if not isinstance(kind, str) or kind not in POLICY_KINDS:

@@ -3,7 +3,7 @@
 The three families are one Pyro model (:class:`~models.bnn.BayesianMLP`) with different guides
 and different ways of drawing one weight set; this base holds the rest: the normalisers,
 prediction and the control-loop path through :class:`~models.mlp_controller.StackedMLPController`,
-and save / load.
+and save / load (the rest of what every policy shares is :class:`~models.policy.Policy`).
 """
 
 from __future__ import annotations
@@ -15,16 +15,15 @@ from torch import Tensor
 
 from checks import check_num_samples, check_seed
 from models.bnn import BayesianMLP, MeanFieldNormalGuide, PointGuide, WeightSet
-from models.io import config_from_dict, config_to_dict, dtype_from_name, dtype_to_name
 from models.mlp_controller import StackedMLPController
+from models.policy import Policy
 from models.predictive import PredictiveDistribution
-from models.standardized_policy import PolicyModule
 from models.validation import as_tensor_2d, preserved_modes, seeded
 
 __all__ = ["PyroMLPPolicy"]
 
 
-class PyroMLPPolicy(PolicyModule):
+class PyroMLPPolicy(Policy):
     """What the BBB, MC-dropout and thakur2019 policies share.
 
     Subclasses set ``config_class``, build ``self.model`` and ``self.guide`` in
@@ -44,7 +43,6 @@ class PyroMLPPolicy(PolicyModule):
 
     model: BayesianMLP
     guide: MeanFieldNormalGuide | PointGuide
-    is_fitted: Tensor
 
     def __init__(
         self,
@@ -60,7 +58,6 @@ class PyroMLPPolicy(PolicyModule):
             config=config,
             dtype=torch.get_default_dtype() if dtype is None else dtype,
         )
-        self.register_buffer("is_fitted", torch.tensor(False))
         self._build()
         with torch.no_grad():
             self.reset_parameters()
@@ -84,15 +81,6 @@ class PyroMLPPolicy(PolicyModule):
         return self.model.noise_scale.detach().square()
 
     # -- shared --------------------------------------------------------------------------------
-
-    def extra_repr(self) -> str:
-        return f"input_dim={self.input_dim}, action_dim={self.action_dim}, config={self.config}"
-
-    def _check_fitted(self) -> None:
-        if not bool(self.is_fitted):
-            raise ValueError(
-                f"{type(self).__name__} is not fitted; call inference.fit(policy, inputs, targets)"
-            )
 
     def controller(self, *, num_samples: int, seed: int) -> StackedMLPController:
         """Freeze ``num_samples`` weight draws (seeded) into a :class:`StackedMLPController`."""
@@ -139,25 +127,3 @@ class PyroMLPPolicy(PolicyModule):
             noise_std = evaluator.noise_std
             samples = f if noise_std is None else f + noise_std * torch.randn_like(f)
         return PredictiveDistribution(mean=mean, std=std, samples=samples, epistemic_std=epistemic)
-
-    # -- save / load (models.io) -----------------------------------------------------------------
-
-    def config_dict(self) -> dict[str, Any]:
-        return {
-            "input_dim": self.input_dim,
-            "action_dim": self.action_dim,
-            "dtype": dtype_to_name(self.dtype),
-            "config": config_to_dict(self.config),
-        }
-
-    @classmethod
-    def from_config_dict(cls, config: dict[str, Any]) -> PyroMLPPolicy:
-        try:
-            return cls(
-                input_dim=int(config["input_dim"]),
-                action_dim=int(config["action_dim"]),
-                config=config_from_dict(cls.config_class, config["config"]),
-                dtype=dtype_from_name(config["dtype"]),
-            )
-        except KeyError as err:
-            raise ValueError(f"{cls.__name__}: saved config lacks {err}") from err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -9,9 +10,10 @@ import pytest
 import torch
 from torch import nn
 
-from inference.fit import fit
+from inference.fit import LossMonitor, NonFiniteLossError, fit
 from models import Controller, PredictiveDistribution, PredictivePolicy
 from models.io import load_policy, save_policy
+from models.policy import NotFittedError, Policy
 from tests.models.policy_factories import POLICY_FACTORIES, make_training_data
 
 INPUT_DIM, ACTION_DIM = 3, 2
@@ -148,6 +150,56 @@ def test_save_load_predicts_exactly_the_same(name, tmp_path):
     ca = policy.controller(num_samples=8, seed=1)(x)
     cb = loaded.controller(num_samples=8, seed=1)(x)
     torch.testing.assert_close(ca.mean, cb.mean, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_one_fitted_flag_one_not_fitted_error_and_one_saved_layout(name, tmp_path):
+    """Every family is a models.policy.Policy: not fitted until a fit records itself, the same
+    error before that, and the same saved layout (format version 2) with the fit record."""
+    factory = POLICY_FACTORIES[name]
+    policy = factory.build(input_dim=INPUT_DIM, action_dim=ACTION_DIM, dtype=torch.float64)
+    assert isinstance(policy, Policy) and not policy.is_fitted and policy.fit_record == {}
+    message = rf"^{type(policy).__name__} is not fitted: call inference\.fit\(policy, inputs"
+    with pytest.raises(NotFittedError, match=message):
+        policy.predict(query(2), num_samples=2)
+    with pytest.raises(NotFittedError, match=message):
+        policy.controller(num_samples=2, seed=0)
+    fitted_policy = fitted(name)
+    assert fitted_policy.is_fitted and fitted_policy.fit_record["method"]
+    meta = json.loads((save_policy(fitted_policy, tmp_path / name) / "policy.json").read_text())
+    assert meta["format_version"] == 2
+    layout = {"input_dim", "action_dim", "dtype", "model", "fit_record", *policy.saved_sizes}
+    assert set(meta["config"]) == layout
+    assert meta["config"]["fit_record"] == json.loads(json.dumps(fitted_policy.fit_record))
+    assert load_policy(tmp_path / name).fit_record == meta["config"]["fit_record"]
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_a_fit_that_stops_leaves_the_policy_unfitted(name, monkeypatch):
+    """A fit clears the record before it trains, so a refit whose loss stops being finite
+    (every routine's LossMonitor raises) leaves no stale fitted flag."""
+    factory = POLICY_FACTORIES[name]
+    policy = factory.build(input_dim=INPUT_DIM, action_dim=ACTION_DIM, dtype=torch.float64)
+    x, y = make_training_data(INPUT_DIM, ACTION_DIM)
+    fit(policy, x, y, config=factory.fit_config, seed=0, progress=False)
+    assert policy.is_fitted
+
+    def stop(self, loss):
+        raise NonFiniteLossError("training loss became nan at step 0")
+
+    monkeypatch.setattr(LossMonitor, "update", stop)
+    with pytest.raises(NonFiniteLossError):
+        fit(policy, x, y, config=factory.fit_config, seed=0, progress=False)
+    assert not policy.is_fitted and policy.fit_record == {}
+
+
+def test_a_policy_saved_in_format_version_1_is_refused_naming_the_version(tmp_path):
+    path = save_policy(fitted("bbb"), tmp_path / "bbb")
+    meta = json.loads((path / "policy.json").read_text())
+    meta["format_version"] = 1
+    (path / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"unsupported format version 1 .*reads format version 2"):
+        load_policy(path)
 
 
 @pytest.mark.parametrize("name", FAMILIES)

@@ -156,7 +156,7 @@ CASES = [
         "input-dim-a-string",
         "bbb",
         _edit_config(lambda m: m["config"].update(input_dim="3")),
-        r"config\['input_dim'\] is '3' \(str\)",
+        r"input_dim must be an integer >= 1, got '3' \(str\)",
     ),
     (
         "input-dim-a-float",

@@ -204,10 +204,10 @@ def test_save_load_round_trip_of_the_fitted_preset(sine_thakur, tmp_path):
     path = save_policy(policy, tmp_path / "thakur")
     meta = json.loads((path / "policy.json").read_text())
     assert meta["kind"] == "thakur2019" and meta["config"]["dtype"] == "float32"
-    assert meta["config"]["config"]["likelihood_weight"] == 1e16
-    assert meta["config"]["config"]["hidden_sizes"] == [90, 30, 10]
+    assert meta["config"]["model"]["likelihood_weight"] == 1e16
+    assert meta["config"]["model"]["hidden_sizes"] == [90, 30, 10]
     loaded = load_policy(path)
-    assert isinstance(loaded, Thakur2019Policy) and bool(loaded.is_fitted)
+    assert isinstance(loaded, Thakur2019Policy) and loaded.is_fitted
     assert loaded.config == policy.config and loaded.dtype == torch.float32
     x = torch.linspace(-2, 2, 11)[:, None]
     a, b = policy.predict(x, num_samples=50, seed=3), loaded.predict(x, num_samples=50, seed=3)
