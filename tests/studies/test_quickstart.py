@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -90,3 +92,60 @@ def test_a_bad_run_file_is_refused_in_one_line(tmp_path, capsys, content, messag
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err and str(path) in err, err
+
+
+# -- the README's main-job figures --------------------------------------------------------------
+ROOT = Path(__file__).resolve().parents[2]
+RUN_FILES = sorted((ROOT / "reports" / "quickstart").glob("seed-*.json"))
+
+
+def readme_main_job_block() -> str:
+    """The tables the README prints under ``$ make run``."""
+    text = (ROOT / "README.md").read_text()
+    match = re.search(r"```text\n\$ make run\n(.*?)```", text, flags=re.S)
+    assert match, "the README shows a run of the main job"
+    return match.group(1).rstrip("\n")
+
+
+def test_the_readme_prints_the_committed_seed_0_run_file():
+    run = quickstart.read_run_file(ROOT / "reports" / "quickstart" / "seed-0.json")
+    assert run["arguments"] == {"seed": 0, "num_episodes": 6, "families": list(quickstart.FAMILIES)}
+    assert readme_main_job_block() == quickstart.format_summary(quickstart.run_table(run))
+    text = (ROOT / "README.md").read_text()
+    assert "reports/quickstart/seed-0.json" in text and run["machine"]["cpu_model"] in text
+
+
+def test_three_seeds_are_committed_and_name_their_machine():
+    assert [p.name for p in RUN_FILES] == ["seed-0.json", "seed-1.json", "seed-2.json"]
+    for i, path in enumerate(RUN_FILES):
+        run = quickstart.read_run_file(path)
+        assert run["arguments"]["seed"] == i
+        assert run["machine"]["cpu_model"] and run["git"]["commit"] and not run["git"]["dirty"]
+
+
+def _ratios(path: Path) -> pd.DataFrame:
+    table = quickstart.run_table(quickstart.read_run_file(path))
+    return table.assign(cost=table["mean_reward"] / table["optimal_mean_reward"]).pivot_table(
+        index="policy", columns="mass", values=["sigma_ratio_to_training", "cost"]
+    )
+
+
+@pytest.mark.parametrize("path", RUN_FILES, ids=[p.stem for p in RUN_FILES])
+def test_the_readme_conclusions_hold_in_every_committed_seed(path):
+    """Each statement of the README's list under the main-job table, against one seed's run."""
+    r = _ratios(path)
+    sigma, cost = r["sigma_ratio_to_training"], r["cost"]
+    # Mass 5: every policy fails badly and its uncertainty is above the training level.
+    assert (cost[5.0] >= 9.0).all() and (cost[5.0] <= 3400.0).all()
+    assert (sigma[5.0] >= 1.2).all()
+    # Mass 10: every policy costs 2.3 to 4.4 times the optimum ...
+    assert cost[10.0].between(2.25, 4.45).all()
+    # ... the deep ensemble's and the sparse GP's uncertainty rise, BBB's barely ...
+    assert sigma.loc["deep ensemble", 10.0] >= 2.65 and sigma.loc["sparse GP", 10.0] >= 1.35
+    assert sigma.loc["BBB", 10.0] <= 1.275
+    # ... and three families' fall below their training level.
+    for family in ("MC-dropout", "thakur2019 (25 members)", "exact GP"):
+        assert 0.565 <= sigma.loc[family, 10.0] < 0.935
+    # Mass 100: 7% to 10% above the optimum, uncertainty above the training level.
+    assert cost[100.0].between(1.065, 1.105).all()
+    assert (sigma[100.0] >= 1.085).all()
