@@ -1,4 +1,5 @@
-"""``python -m studies`` (and the ``unsure`` console script): list, describe, run, schemas, report.
+"""``python -m studies`` (and the ``unsure`` console script): list, describe, run, schemas,
+report, index.
 
 Every argument is checked before any work starts; a user mistake exits with status 2 and one
 line on stderr, with nothing written. Heavy modules (the studies, torch) are imported only after
@@ -120,12 +121,43 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--no-progress", action="store_true", help="a plain line per trial, even on a terminal"
     )
+    run.add_argument(
+        "--no-report",
+        action="store_true",
+        help="write no HTML report (nor index page) after the sitting; python -m studies report "
+        "RUN_DIR writes it later",
+    )
 
     schemas = commands.add_parser("schemas", help="the tidy tables' schemas as Markdown")
     schemas.add_argument("study", nargs="?", choices=names, metavar="STUDY", help=", ".join(names))
 
-    report = commands.add_parser("report", help="summarise a run directory")
+    report = commands.add_parser(
+        "report",
+        help="write a run's HTML report (RUN_DIR/report/index.html)",
+        description="Write RUN_DIR/report/index.html (self-contained) and its figures as PNG and "
+        "SVG under RUN_DIR/report/figures/.",
+    )
     report.add_argument("run_dir", type=Path, metavar="RUN_DIR")
+    report.add_argument(
+        "--text", action="store_true", help="print a text summary of the tables instead"
+    )
+
+    index = commands.add_parser(
+        "index",
+        help="write the index page of every run (reports/index.html)",
+        description="List every run under the runs directory, with its headline numbers and a "
+        "link to its report, in one HTML page.",
+    )
+    index.add_argument(
+        "--runs-dir",
+        type=Path,
+        default=Path("reports") / "runs",
+        metavar="DIR",
+        help="the directory that holds the run directories (default: reports/runs)",
+    )
+    index.add_argument(
+        "--out", type=Path, metavar="FILE", help="the page (default: index.html beside DIR)"
+    )
     return parser
 
 
@@ -214,9 +246,12 @@ def _command_run(args: argparse.Namespace) -> int:
             cache_dir=args.cache_dir,
             use_cache=not args.no_cache,
             progress=False if args.no_progress else None,
+            report=not args.no_report,
         )
     except (RunConflict, EngineError) as err:
         raise _UsageError(str(err)) from None
+    if summary.report is not None:
+        print(f"report: {summary.report}")
     print(summary.line(), file=sys.stderr if summary.exit_code else sys.stdout)
     return summary.exit_code
 
@@ -233,9 +268,19 @@ def _command_schemas(name: str | None) -> int:
     return 0
 
 
-def _command_report(run_dir: Path) -> int:
+def _command_report(run_dir: Path, *, text: bool) -> int:
     from studies.store import RunError, load_run
 
+    if not text:
+        from studies.reports import write_report
+
+        try:
+            print(write_report(run_dir))
+        except RunError as err:
+            raise _UsageError(str(err)) from None
+        except OSError as err:
+            raise _UsageError(f"cannot write the report of {run_dir}: {err}") from None
+        return 0
     try:
         run = load_run(run_dir)
     except RunError as err:
@@ -253,6 +298,20 @@ def _command_report(run_dir: Path) -> int:
     return 0
 
 
+def _command_index(runs_dir: Path, out: Path | None) -> int:
+    if not runs_dir.is_dir():
+        raise _UsageError(f"--runs-dir {runs_dir} is not a directory")
+    if out is not None and out.is_dir():
+        raise _UsageError(f"--out {out} is a directory; give the page's file name")
+    from studies.reports import write_index
+
+    try:
+        print(write_index(runs_dir, out))
+    except OSError as err:
+        raise _UsageError(f"cannot write the index page: {err}") from None
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status."""
     parser = build_parser()
@@ -266,7 +325,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _command_run(args)
         if args.command == "schemas":
             return _command_schemas(args.study)
-        return _command_report(args.run_dir)
+        if args.command == "index":
+            return _command_index(args.runs_dir, args.out)
+        return _command_report(args.run_dir, text=args.text)
     except _UsageError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return EXIT_USAGE

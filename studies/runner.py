@@ -11,11 +11,13 @@
 3. stops submitting after ``max_minutes`` (trials in flight finish);
 4. assembles every table from the stored trials (sorted by the schema's key columns, so the
    order does not depend on completion order), recomputes the aggregates from them, and writes
-   ``manifest.json``.
+   ``manifest.json``;
+5. writes the HTML report (:mod:`studies.reports`) unless asked not to.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -74,6 +76,8 @@ class RunSummary:
         pending: trials not run (stopped by the time limit, or blocked).
         complete: every trial finished and the aggregates written.
         stopped_early: the time limit stopped the sitting with trials left.
+        report: the HTML report written after the sitting (``None`` when none was asked for
+            or writing it failed).
     """
 
     path: Path
@@ -85,6 +89,7 @@ class RunSummary:
     pending: int
     complete: bool
     stopped_early: bool
+    report: Path | None = None
 
     @property
     def exit_code(self) -> int:
@@ -439,8 +444,13 @@ def run_study(
     cache_dir: Path | str | None = None,
     use_cache: bool = True,
     progress: bool | None = None,
+    report: bool = True,
 ) -> RunSummary:
     """Run (or resume, or extend) ``study`` with the resolved ``config``; see the module doc.
+
+    With ``report``, the sitting ends by writing the run's HTML report (and the index page of
+    ``reports/runs`` for a run there); a failure to write it is one line on stderr and leaves
+    the run as it is.
 
     Raises:
         RunConflict: ``out`` holds something this config must not write into.
@@ -494,6 +504,24 @@ def run_study(
             engine.close(cancel=True)
             raise
         engine.close()
+        if report:
+            summary = dataclasses.replace(summary, report=_write_report(out))
         return summary
     finally:
         lock.release()
+
+
+def _write_report(out: Path) -> Path | None:
+    """The run's report after the manifest is written; a failure is one line, never the run's."""
+    try:
+        from studies.reports import report_after_sitting
+
+        return report_after_sitting(out)
+    except Exception as err:  # the trials and tables are stored: no report error may lose them
+        reason = (str(err).splitlines() or [""])[0]
+        print(
+            f"report not written ({type(err).__name__}: {reason}); the run is kept, write it "
+            f"with: python -m studies report {out}",
+            file=sys.stderr,
+        )
+        return None
