@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from checks import check_seed
+from checks import check_bool, check_int, check_number, check_positive, check_seed
 from inference.fit import FitResult, LossMonitor, fit
 from models.ensemble import DeepEnsemblePolicy, member_generator
 
@@ -48,18 +48,11 @@ class DeepEnsembleFitConfig:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        for name in ("num_steps", "batch_size"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{owner}: {name} must be an integer >= 1, got {v!r}")
-        lr = self.learning_rate
-        if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr < math.inf:
-            raise ValueError(f"{owner}: learning_rate must be a positive number, got {lr!r}")
-        wd = self.weight_decay
-        if isinstance(wd, bool) or not isinstance(wd, (int, float)) or not 0 <= wd < math.inf:
-            raise ValueError(f"{owner}: weight_decay must be a number >= 0, got {wd!r}")
-        if not isinstance(self.bootstrap, bool):
-            raise ValueError(f"{owner}: bootstrap must be a bool, got {self.bootstrap!r}")
+        check_int(owner, "num_steps", self.num_steps, minimum=1)
+        check_int(owner, "batch_size", self.batch_size, minimum=1)
+        check_positive(owner, "learning_rate", self.learning_rate)
+        check_number(owner, "weight_decay", self.weight_decay, minimum=0.0)
+        check_bool(owner, "bootstrap", self.bootstrap)
 
 
 def gaussian_nll(mean: Tensor, variance: Tensor, target: Tensor) -> Tensor:

@@ -23,10 +23,10 @@ from linear_operator.utils.errors import NanError, NotPSDError
 from linear_operator.utils.warnings import NumericalWarning
 from torch import Tensor
 
-from checks import check_seed
+from checks import check_choice, check_int, check_number, check_positive, check_seed
 from inference.fit import FitResult, LossMonitor, NonFiniteLossError, fit
 from models.gp import ExactGPPolicy, SparseGPPolicy, record_linear_algebra
-from models.validation import seeded
+from models.validation import literal_values, seeded
 
 __all__ = [
     "ExactGPFitConfig",
@@ -35,16 +35,6 @@ __all__ = [
     "fit_sparse_gp",
     "negative_log_marginal_likelihood",
 ]
-
-
-def _check_positive(owner: str, name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-        raise ValueError(f"{owner}: {name} must be a positive number, got {value!r}")
-
-
-def _check_int(owner: str, name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{owner}: {name} must be an integer >= {minimum}, got {value!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -89,19 +79,16 @@ class ExactGPFitConfig:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        if self.optimizer not in ("lbfgs", "adam"):
-            raise ValueError(
-                f"{owner}: optimizer must be 'lbfgs' or 'adam', got {self.optimizer!r}"
-            )
-        _check_int(owner, "max_steps", self.max_steps, 0)
+        check_choice(owner, "optimizer", self.optimizer, literal_values(type(self), "optimizer"))
+        check_int(owner, "max_steps", self.max_steps, minimum=0)
         if self.learning_rate is not None:
-            _check_positive(owner, "learning_rate", self.learning_rate)
-        _check_positive(owner, "tolerance_change", self.tolerance_change)
-        _check_positive(owner, "tolerance_grad", self.tolerance_grad)
-        _check_int(owner, "num_restarts", self.num_restarts, 1)
-        _check_positive(owner, "restart_lengthscale_factor", self.restart_lengthscale_factor)
-        if self.restart_lengthscale_factor < 1:
-            raise ValueError(f"{owner}: restart_lengthscale_factor must be >= 1")
+            check_positive(owner, "learning_rate", self.learning_rate)
+        check_positive(owner, "tolerance_change", self.tolerance_change)
+        check_positive(owner, "tolerance_grad", self.tolerance_grad)
+        check_int(owner, "num_restarts", self.num_restarts, minimum=1)
+        check_number(
+            owner, "restart_lengthscale_factor", self.restart_lengthscale_factor, minimum=1.0
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -136,15 +123,13 @@ class SparseGPFitConfig:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        _check_int(owner, "num_steps", self.num_steps, 1)
-        _check_int(owner, "batch_size", self.batch_size, 1)
-        _check_positive(owner, "learning_rate", self.learning_rate)
-        if self.inducing_init not in ("kmeans", "subset"):
-            raise ValueError(
-                f"{owner}: inducing_init must be 'kmeans' or 'subset', got {self.inducing_init!r}"
-            )
-        _check_int(owner, "kmeans_max_points", self.kmeans_max_points, 1)
-        _check_int(owner, "kmeans_max_iterations", self.kmeans_max_iterations, 1)
+        check_int(owner, "num_steps", self.num_steps, minimum=1)
+        check_int(owner, "batch_size", self.batch_size, minimum=1)
+        check_positive(owner, "learning_rate", self.learning_rate)
+        allowed = literal_values(type(self), "inducing_init")
+        check_choice(owner, "inducing_init", self.inducing_init, allowed)
+        check_int(owner, "kmeans_max_points", self.kmeans_max_points, minimum=1)
+        check_int(owner, "kmeans_max_iterations", self.kmeans_max_iterations, minimum=1)
 
 
 def _config_or_default(config: Any, cls: type, policy: Any) -> Any:

@@ -47,7 +47,7 @@ from pyro import poutine
 from pyro.infer import Trace_ELBO, TraceMeanField_ELBO
 from torch import Tensor
 
-from checks import check_seed
+from checks import check_bool, check_choice, check_int, check_positive, check_seed
 from inference.fit import FitResult, LossMonitor, fit
 from models.bnn import (
     ACTIVATIONS,
@@ -122,38 +122,20 @@ class SVIConfig:
     (its moment estimates) starts fresh; the learning-rate schedule restarts too."""
 
     def __post_init__(self) -> None:
-        def positive_int(name: str, value: Any, *, optional: bool = False) -> None:
-            if optional and value is None:
-                return
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"SVIConfig: {name} must be a positive int, got {value!r}")
-
-        positive_int("num_epochs", self.num_epochs)
-        positive_int("batch_size", self.batch_size, optional=True)
-        positive_int("num_minibatches", self.num_minibatches, optional=True)
-        positive_int("num_particles", self.num_particles)
+        owner = "SVIConfig"
+        for name in ("num_epochs", "batch_size", "num_minibatches", "num_particles"):
+            value = getattr(self, name)
+            if value is not None or name in ("num_epochs", "num_particles"):
+                check_int(owner, name, value, minimum=1)
         if self.batch_size is not None and self.num_minibatches is not None:
             raise ValueError("SVIConfig: set at most one of batch_size and num_minibatches")
-        for name in ("learning_rate", "final_learning_rate"):
-            value = getattr(self, name)
-            if name == "final_learning_rate" and value is None:
-                continue
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not math.isfinite(value)
-                or value <= 0
-            ):
-                raise ValueError(f"SVIConfig: {name} must be a finite number > 0, got {value!r}")
+        check_positive(owner, "learning_rate", self.learning_rate)
+        if self.final_learning_rate is not None:
+            check_positive(owner, "final_learning_rate", self.final_learning_rate)
         for name in ("drop_remainder", "analytic_kl", "warm_start"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"SVIConfig: {name} must be a bool, got {getattr(self, name)!r}")
+            check_bool(owner, name, getattr(self, name))
         for name in ("snapshot", "loss"):
-            allowed = literal_values(SVIConfig, name)
-            if getattr(self, name) not in allowed:
-                raise ValueError(
-                    f"SVIConfig: {name} must be one of {allowed}, got {getattr(self, name)!r}"
-                )
+            check_choice(owner, name, getattr(self, name), literal_values(SVIConfig, name))
 
     @classmethod
     def thakur2019(cls, *, num_epochs: int = 10001, **overrides: Any) -> SVIConfig:
@@ -277,8 +259,7 @@ class FusedELBOLoss:
                 "FusedELBOLoss: the guide must be a MeanFieldNormalGuide or PointGuide, got "
                 f"{type(guide).__name__} (use SVIConfig(loss='pyro'))"
             )
-        if isinstance(num_data, bool) or not isinstance(num_data, int) or num_data < 1:
-            raise ValueError(f"FusedELBOLoss: num_data must be a positive int, got {num_data!r}")
+        check_int("FusedELBOLoss", "num_data", num_data, minimum=1)
         self._model = model
         self._mean_field = isinstance(guide, MeanFieldNormalGuide)
         self._num_particles = config.num_particles

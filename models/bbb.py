@@ -16,12 +16,12 @@ from dataclasses import dataclass
 
 import torch
 
+from checks import check_bool, check_positive
 from models.bnn import (
     BayesianMLP,
     MeanFieldNormalGuide,
     WeightSet,
     check_architecture,
-    check_positive,
     init_fan_in_uniform_,
     inverse_softplus,
 )
@@ -64,8 +64,7 @@ class BBBConfig:
         )
         check_positive("BBBConfig", "noise_scale", self.noise_scale)
         check_positive("BBBConfig", "init_scale", self.init_scale)
-        if not isinstance(self.learn_noise, bool):
-            raise ValueError(f"BBBConfig: learn_noise must be a bool, got {self.learn_noise!r}")
+        check_bool("BBBConfig", "learn_noise", self.learn_noise)
 
 
 def bbb_paper_config() -> BBBConfig:

@@ -35,6 +35,9 @@ from pyro import poutine
 from pyro.nn import PyroModule, PyroSample
 from torch import Tensor, nn
 
+from checks import check_choice, check_positive
+from models.validation import check_layer_sizes
+
 __all__ = [
     "ACTIVATIONS",
     "IN_PLACE_ACTIVATIONS",
@@ -44,7 +47,6 @@ __all__ = [
     "PointGuide",
     "WeightSet",
     "check_architecture",
-    "check_positive",
     "init_fan_in_uniform_",
     "inverse_softplus",
 ]
@@ -81,29 +83,17 @@ def check_architecture(
     activation: str,
     prior_scale: float,
 ) -> None:
-    """Shared validation of the architecture fields of the Pyro MLP configs."""
-    if not isinstance(hidden_sizes, tuple) or not all(
-        isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden_sizes
-    ):
-        raise ValueError(
-            f"{owner}: hidden_sizes must be a tuple of positive ints, got {hidden_sizes!r}"
-        )
-    if activation not in ACTIVATIONS:
-        raise ValueError(
-            f"{owner}: activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}"
-        )
+    """Shared validation of the architecture fields of the Pyro MLP configs.
+
+    Raises:
+        TypeError: ``hidden_sizes`` is not a tuple of integers, ``activation`` not a string or
+            ``prior_scale`` not a number.
+        ValueError: a width < 1, an unknown activation, or a ``prior_scale`` that is not finite
+            and > 0.
+    """
+    check_layer_sizes(owner, "hidden_sizes", hidden_sizes)
+    check_choice(owner, "activation", activation, ACTIVATIONS)
     check_positive(owner, "prior_scale", prior_scale)
-
-
-def check_positive(owner: str, name: str, value: float) -> None:
-    """``value`` must be a finite number > 0."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | float)
-        or not math.isfinite(value)
-        or value <= 0
-    ):
-        raise ValueError(f"{owner}: {name} must be a finite number > 0, got {value!r}")
 
 
 def _drop_data_slot(value: Tensor, event_dim: int) -> Tensor:

@@ -28,11 +28,18 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from checks import check_num_samples, check_seed
+from checks import (
+    check_bool,
+    check_choice,
+    check_int,
+    check_num_samples,
+    check_positive,
+    check_seed,
+)
 from models.io import register_policy_kind
 from models.policy import Policy
 from models.predictive import PredictiveDistribution
-from models.validation import as_tensor_2d, seeded
+from models.validation import as_tensor_2d, check_layer_sizes, seeded
 
 __all__ = [
     "DeepEnsembleConfig",
@@ -71,25 +78,12 @@ class DeepEnsembleConfig:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        k = self.num_members
-        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
-            raise ValueError(f"{owner}: num_members must be an integer >= 1, got {k!r}")
-        if not isinstance(self.hidden_sizes, tuple) or any(
-            isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden_sizes
-        ):
-            raise ValueError(
-                f"{owner}: hidden_sizes must be a tuple of positive ints, got {self.hidden_sizes!r}"
-            )
-        if self.activation not in _ACTIVATIONS:
-            raise ValueError(
-                f"{owner}: activation must be one of {tuple(_ACTIVATIONS)}, got {self.activation!r}"
-            )
-        v = self.min_variance
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < math.inf:
-            raise ValueError(f"{owner}: min_variance must be a positive number, got {v!r}")
-        for name in ("standardize_inputs", "standardize_targets"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{owner}: {name} must be a bool")
+        check_int(owner, "num_members", self.num_members, minimum=1)
+        check_layer_sizes(owner, "hidden_sizes", self.hidden_sizes)
+        check_choice(owner, "activation", self.activation, _ACTIVATIONS)
+        check_positive(owner, "min_variance", self.min_variance)
+        check_bool(owner, "standardize_inputs", self.standardize_inputs)
+        check_bool(owner, "standardize_targets", self.standardize_targets)
 
 
 def member_generator(seed: int, member: int, stream: int) -> torch.Generator:

@@ -20,12 +20,12 @@ from dataclasses import dataclass
 
 import torch
 
+from checks import check_bool, check_number, check_positive
 from models.bnn import (
     BayesianMLP,
     PointGuide,
     WeightSet,
     check_architecture,
-    check_positive,
     init_fan_in_uniform_,
 )
 from models.io import register_policy_kind
@@ -65,14 +65,11 @@ class MCDropoutConfig:
         )
         if not self.hidden_sizes:
             raise ValueError("MCDropoutConfig: hidden_sizes must name at least one hidden layer")
-        rate = self.dropout_rate
-        if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0 < rate < 1:
+        rate = check_number("MCDropoutConfig", "dropout_rate", self.dropout_rate)
+        if not 0 < rate < 1:
             raise ValueError(f"MCDropoutConfig: dropout_rate must be in (0, 1), got {rate!r}")
         check_positive("MCDropoutConfig", "noise_scale", self.noise_scale)
-        if not isinstance(self.learn_noise, bool):
-            raise ValueError(
-                f"MCDropoutConfig: learn_noise must be a bool, got {self.learn_noise!r}"
-            )
+        check_bool("MCDropoutConfig", "learn_noise", self.learn_noise)
 
 
 @register_policy_kind("mc_dropout")

@@ -42,12 +42,12 @@ from typing import Literal
 import torch
 from torch import Tensor
 
+from checks import check_choice, check_int, check_number, check_positive
 from models.bnn import (
     BayesianMLP,
     MeanFieldNormalGuide,
     WeightSet,
     check_architecture,
-    check_positive,
     init_fan_in_uniform_,
 )
 from models.io import register_policy_kind
@@ -92,19 +92,12 @@ class Thakur2019Config:
             activation=self.activation,
             prior_scale=self.prior_scale,
         )
-        n = self.num_members
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ValueError(f"Thakur2019Config: num_members must be a positive int, got {n!r}")
-        check_positive("Thakur2019Config", "noise_scale", self.noise_scale)
-        check_positive("Thakur2019Config", "likelihood_weight", self.likelihood_weight)
-        allowed = literal_values(Thakur2019Config, "init_loc")
-        if self.init_loc not in allowed:
-            raise ValueError(
-                f"Thakur2019Config: init_loc must be one of {allowed}, got {self.init_loc!r}"
-            )
-        rho = self.init_rho_mean
-        if isinstance(rho, bool) or not isinstance(rho, int | float) or not math.isfinite(rho):
-            raise ValueError(f"Thakur2019Config: init_rho_mean must be finite, got {rho!r}")
+        owner = "Thakur2019Config"
+        check_int(owner, "num_members", self.num_members, minimum=1)
+        check_positive(owner, "noise_scale", self.noise_scale)
+        check_positive(owner, "likelihood_weight", self.likelihood_weight)
+        check_choice(owner, "init_loc", self.init_loc, literal_values(Thakur2019Config, "init_loc"))
+        check_number(owner, "init_rho_mean", self.init_rho_mean)
 
 
 @register_policy_kind("thakur2019")

@@ -16,6 +16,7 @@ from checks import check_int, check_seed
 
 __all__ = [
     "as_tensor_2d",
+    "check_layer_sizes",
     "check_policy_arguments",
     "check_training_data",
     "literal_values",
@@ -157,6 +158,22 @@ def seeded(seed: int | None, owner: str = "seeded") -> Iterator[None]:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         yield
+
+
+def check_layer_sizes(owner: str, name: str, value: Any) -> tuple[int, ...]:
+    """``value`` must be a tuple of integers >= 1 (hidden-layer widths; may be empty).
+
+    Raises:
+        TypeError: not a tuple (a list would make the frozen config unhashable), or an entry
+            is not an integer.
+        ValueError: an entry is < 1.
+    """
+    if not isinstance(value, tuple):
+        raise TypeError(
+            f"{owner}: {name} must be a tuple of integers >= 1, got {value!r} "
+            f"({type(value).__name__})"
+        )
+    return tuple(check_int(owner, f"{name}[{i}]", v, minimum=1) for i, v in enumerate(value))
 
 
 def literal_values(cls: type, field: str) -> tuple[Any, ...]:

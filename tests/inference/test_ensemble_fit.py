@@ -63,17 +63,19 @@ def test_divergent_training_stops_with_a_clear_error():
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "message"),
+    ("kwargs", "error", "message"),
     [
-        ({"num_steps": 0}, "num_steps"),
-        ({"batch_size": 0}, "batch_size"),
-        ({"learning_rate": -1.0}, "learning_rate"),
-        ({"weight_decay": -1.0}, "weight_decay"),
-        ({"bootstrap": "yes"}, "bootstrap"),
+        ({"num_steps": 0}, ValueError, "num_steps"),
+        ({"batch_size": 0}, ValueError, "batch_size"),
+        ({"learning_rate": -1.0}, ValueError, "learning_rate"),
+        ({"weight_decay": -1.0}, ValueError, "weight_decay"),
+        ({"bootstrap": "yes"}, TypeError, "bootstrap"),
+        ({"num_steps": True}, TypeError, "num_steps"),
+        ({"learning_rate": float("nan")}, ValueError, "learning_rate must be a finite number"),
     ],
 )
-def test_fit_config_validation(kwargs, message):
-    with pytest.raises(ValueError, match=message):
+def test_fit_config_validation(kwargs, error, message):
+    with pytest.raises(error, match=message):
         DeepEnsembleFitConfig(**kwargs)
 
 

@@ -142,20 +142,34 @@ def test_a_subset_initialisation_starts_at_training_points():
 
 
 @pytest.mark.parametrize(
-    ("cls", "kwargs", "message"),
+    ("cls", "kwargs", "error", "message"),
     [
-        (ExactGPFitConfig, {"optimizer": "sgd"}, "optimizer"),
-        (ExactGPFitConfig, {"max_steps": -1}, "max_steps"),
-        (ExactGPFitConfig, {"num_restarts": 0}, "num_restarts"),
-        (ExactGPFitConfig, {"learning_rate": 0.0}, "learning_rate"),
-        (ExactGPFitConfig, {"restart_lengthscale_factor": 0.5}, "restart_lengthscale_factor"),
-        (SparseGPFitConfig, {"num_steps": 0}, "num_steps"),
-        (SparseGPFitConfig, {"batch_size": 0}, "batch_size"),
-        (SparseGPFitConfig, {"inducing_init": "grid"}, "inducing_init"),
+        (ExactGPFitConfig, {"optimizer": "sgd"}, ValueError, "optimizer"),
+        (ExactGPFitConfig, {"max_steps": -1}, ValueError, "max_steps"),
+        (ExactGPFitConfig, {"num_restarts": 0}, ValueError, "num_restarts"),
+        (ExactGPFitConfig, {"learning_rate": 0.0}, ValueError, "learning_rate"),
+        (
+            ExactGPFitConfig,
+            {"restart_lengthscale_factor": 0.5},
+            ValueError,
+            "restart_lengthscale_factor",
+        ),
+        (SparseGPFitConfig, {"num_steps": 0}, ValueError, "num_steps"),
+        (SparseGPFitConfig, {"batch_size": 0}, ValueError, "batch_size"),
+        (SparseGPFitConfig, {"inducing_init": "grid"}, ValueError, "inducing_init"),
+        (
+            ExactGPFitConfig,
+            {"learning_rate": float("inf")},
+            ValueError,
+            "learning_rate must be a finite",
+        ),
+        (ExactGPFitConfig, {"tolerance_grad": float("nan")}, ValueError, "tolerance_grad"),
+        (ExactGPFitConfig, {"max_steps": 1.0}, TypeError, "max_steps must be an integer"),
+        (SparseGPFitConfig, {"inducing_init": 0}, TypeError, "inducing_init"),
     ],
 )
-def test_fit_config_validation(cls, kwargs, message):
-    with pytest.raises(ValueError, match=message):
+def test_fit_config_validation(cls, kwargs, error, message):
+    with pytest.raises(error, match=message):
         cls(**kwargs)
 
 

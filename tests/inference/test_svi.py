@@ -36,22 +36,24 @@ def normalised_data(policy, num_rows: int = 40):
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "message"),
+    ("kwargs", "error", "message"),
     [
-        ({"num_epochs": 0}, "num_epochs"),
-        ({"batch_size": 0}, "batch_size"),
-        ({"batch_size": 8, "num_minibatches": 2}, "at most one"),
-        ({"num_particles": 1.5}, "num_particles"),
-        ({"learning_rate": -1e-3}, "learning_rate"),
-        ({"final_learning_rate": 0.0}, "final_learning_rate"),
-        ({"drop_remainder": "yes"}, "drop_remainder"),
-        ({"snapshot": "best"}, "snapshot"),
-        ({"loss": "torch"}, "loss must be one of"),
-        ({"warm_start": 1}, "warm_start"),
+        ({"num_epochs": 0}, ValueError, "num_epochs"),
+        ({"batch_size": 0}, ValueError, "batch_size"),
+        ({"batch_size": 8, "num_minibatches": 2}, ValueError, "at most one"),
+        ({"num_particles": 1.5}, TypeError, "num_particles"),
+        ({"learning_rate": -1e-3}, ValueError, "learning_rate"),
+        ({"final_learning_rate": 0.0}, ValueError, "final_learning_rate"),
+        ({"drop_remainder": "yes"}, TypeError, "drop_remainder"),
+        ({"snapshot": "best"}, ValueError, "snapshot"),
+        ({"loss": "torch"}, ValueError, "loss must be one of"),
+        ({"warm_start": 1}, TypeError, "warm_start"),
+        ({"learning_rate": float("inf")}, ValueError, "learning_rate must be a finite number"),
+        ({"loss": 1}, TypeError, "loss must be one of"),
     ],
 )
-def test_config_validation(kwargs, message):
-    with pytest.raises(ValueError, match=message):
+def test_config_validation(kwargs, error, message):
+    with pytest.raises(error, match=message):
         SVIConfig(**kwargs)
 
 

@@ -347,19 +347,22 @@ def test_paper_config_is_the_paper_intended_bbb():
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "message"),
+    ("kwargs", "error", "message"),
     [
-        ({"hidden_sizes": [8]}, "hidden_sizes"),
-        ({"hidden_sizes": (0,)}, "hidden_sizes"),
-        ({"activation": "swish"}, "activation"),
-        ({"prior_scale": 0.0}, "prior_scale"),
-        ({"noise_scale": float("nan")}, "noise_scale"),
-        ({"init_scale": -1.0}, "init_scale"),
-        ({"learn_noise": 1}, "learn_noise"),
+        ({"hidden_sizes": [8]}, TypeError, "hidden_sizes"),
+        ({"hidden_sizes": (0,)}, ValueError, "hidden_sizes"),
+        ({"activation": "swish"}, ValueError, "activation"),
+        ({"prior_scale": 0.0}, ValueError, "prior_scale"),
+        ({"noise_scale": float("nan")}, ValueError, "noise_scale"),
+        ({"init_scale": -1.0}, ValueError, "init_scale"),
+        ({"learn_noise": 1}, TypeError, "learn_noise"),
+        ({"hidden_sizes": (8, 2.0)}, TypeError, r"hidden_sizes\[1\] must be an integer"),
+        ({"prior_scale": "1"}, TypeError, "prior_scale must be a number"),
+        ({"activation": 3}, TypeError, "activation"),
     ],
 )
-def test_config_validation(kwargs, message):
-    with pytest.raises(ValueError, match=message):
+def test_config_validation(kwargs, error, message):
+    with pytest.raises(error, match=message):
         BBBConfig(**kwargs)
 
 

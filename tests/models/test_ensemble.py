@@ -178,17 +178,20 @@ def test_bootstrap_changes_the_members_and_is_seeded():
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "message"),
+    ("kwargs", "error", "message"),
     [
-        ({"num_members": 0}, "num_members"),
-        ({"hidden_sizes": [8]}, "hidden_sizes"),
-        ({"hidden_sizes": (8, 0)}, "hidden_sizes"),
-        ({"activation": "gelu"}, "activation"),
-        ({"min_variance": 0.0}, "min_variance"),
+        ({"num_members": 0}, ValueError, "num_members"),
+        ({"hidden_sizes": [8]}, TypeError, "hidden_sizes"),
+        ({"hidden_sizes": (8, 0)}, ValueError, "hidden_sizes"),
+        ({"activation": "gelu"}, ValueError, "activation"),
+        ({"min_variance": 0.0}, ValueError, "min_variance"),
+        ({"num_members": 2.0}, TypeError, "num_members"),
+        ({"min_variance": float("inf")}, ValueError, "min_variance must be a finite number"),
+        ({"standardize_targets": 0}, TypeError, "standardize_targets must be True or False"),
     ],
 )
-def test_config_validation(kwargs, message):
-    with pytest.raises(ValueError, match=message):
+def test_config_validation(kwargs, error, message):
+    with pytest.raises(error, match=message):
         DeepEnsembleConfig(**kwargs)
 
 

@@ -288,20 +288,24 @@ def test_sparse_gp_save_load_and_inducing_points(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "message"),
+    ("kwargs", "error", "message"),
     [
-        ({"kernel": "cosine"}, "kernel"),
-        ({"solver": "lu"}, "solver"),
-        ({"initial_lengthscale": -1.0}, "initial_lengthscale"),
-        ({"initial_lengthscale": ()}, "initial_lengthscale"),
-        ({"initial_noise_variance": 1e-5}, "must exceed noise_variance_floor"),
-        ({"noise_variance_floor": 0.0}, "noise_variance_floor"),
-        ({"max_cg_iterations": 0}, "max_cg_iterations"),
-        ({"standardize_inputs": 1}, "standardize_inputs"),
+        ({"kernel": "cosine"}, ValueError, "kernel"),
+        ({"solver": "lu"}, ValueError, "solver"),
+        ({"initial_lengthscale": -1.0}, ValueError, "initial_lengthscale"),
+        ({"initial_lengthscale": ()}, ValueError, "initial_lengthscale"),
+        ({"initial_noise_variance": 1e-5}, ValueError, "must exceed noise_variance_floor"),
+        ({"noise_variance_floor": 0.0}, ValueError, "noise_variance_floor"),
+        ({"max_cg_iterations": 0}, ValueError, "max_cg_iterations"),
+        ({"standardize_inputs": 1}, TypeError, "standardize_inputs"),
+        ({"kernel": 1}, TypeError, "kernel"),
+        ({"initial_lengthscale": [1.0]}, TypeError, "initial_lengthscale must be a number"),
+        ({"initial_outputscale": float("inf")}, ValueError, "initial_outputscale must be a finite"),
+        ({"max_cg_iterations": 10.0}, TypeError, "max_cg_iterations must be an integer"),
     ],
 )
-def test_exact_gp_config_validation(kwargs, message):
-    with pytest.raises(ValueError, match=message):
+def test_exact_gp_config_validation(kwargs, error, message):
+    with pytest.raises(error, match=message):
         ExactGPConfig(**kwargs)
 
 
@@ -310,6 +314,10 @@ def test_sparse_gp_config_validation_and_policy_errors():
         SparseGPConfig(num_inducing=0)
     with pytest.raises(ValueError, match="variational_distribution"):
         SparseGPConfig(variational_distribution="full")
+    with pytest.raises(TypeError, match="learn_inducing_locations must be True or False"):
+        SparseGPConfig(learn_inducing_locations=1)
+    with pytest.raises(TypeError, match="num_inducing must be an integer"):
+        SparseGPConfig(num_inducing=16.0)
     with pytest.raises(ValueError, match="initial_lengthscale has 3 values"):
         ExactGPPolicy(
             input_dim=2, action_dim=1, config=ExactGPConfig(initial_lengthscale=(1.0, 1.0, 1.0))

@@ -110,15 +110,17 @@ def test_batched_masks_match_the_models_own_dropout(sine_dropout):
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "message"),
+    ("kwargs", "error", "message"),
     [
-        ({"hidden_sizes": ()}, "at least one hidden layer"),
-        ({"dropout_rate": 0.0}, "dropout_rate"),
-        ({"dropout_rate": 1.0}, "dropout_rate"),
-        ({"prior_scale": -1.0}, "prior_scale"),
-        ({"activation": "none"}, "activation"),
+        ({"hidden_sizes": ()}, ValueError, "at least one hidden layer"),
+        ({"dropout_rate": 0.0}, ValueError, "dropout_rate"),
+        ({"dropout_rate": 1.0}, ValueError, "dropout_rate"),
+        ({"prior_scale": -1.0}, ValueError, "prior_scale"),
+        ({"activation": "none"}, ValueError, "activation"),
+        ({"dropout_rate": "0.1"}, TypeError, "dropout_rate must be a number"),
+        ({"learn_noise": None}, TypeError, "learn_noise must be True or False"),
     ],
 )
-def test_config_validation(kwargs, message):
-    with pytest.raises(ValueError, match=message):
+def test_config_validation(kwargs, error, message):
+    with pytest.raises(error, match=message):
         MCDropoutConfig(**kwargs)

@@ -183,17 +183,19 @@ def test_predictive_is_the_population_spread_of_the_members_without_noise(
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "message"),
+    ("kwargs", "error", "message"),
     [
-        ({"num_members": 0}, "num_members"),
-        ({"likelihood_weight": 0.0}, "likelihood_weight"),
-        ({"init_loc": "random"}, "init_loc"),
-        ({"init_rho_mean": float("inf")}, "init_rho_mean"),
-        ({"hidden_sizes": (90, -1)}, "hidden_sizes"),
+        ({"num_members": 0}, ValueError, "num_members"),
+        ({"likelihood_weight": 0.0}, ValueError, "likelihood_weight"),
+        ({"init_loc": "random"}, ValueError, "init_loc"),
+        ({"init_rho_mean": float("inf")}, ValueError, "init_rho_mean"),
+        ({"hidden_sizes": (90, -1)}, ValueError, "hidden_sizes"),
+        ({"num_members": 2.5}, TypeError, "num_members must be an integer"),
+        ({"init_loc": None}, TypeError, "init_loc"),
     ],
 )
-def test_config_validation(kwargs, message):
-    with pytest.raises(ValueError, match=message):
+def test_config_validation(kwargs, error, message):
+    with pytest.raises(error, match=message):
         Thakur2019Config(**kwargs)
 
 
