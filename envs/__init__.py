@@ -3,7 +3,7 @@
 # Importing the domain modules registers their domains and Gymnasium ids: HalfCheetah and Swimmer
 # (unsure/*-v5), Furuta (unsure/Furuta-v1) and SlidingBlock (unsure/SlidingBlock-v0).
 import envs.furuta
-import envs.mujoco_contexts
+import envs.mujoco_domains
 import envs.sliding_block  # noqa: F401
 from envs.contexts import Context, ContextFamily
 from envs.demonstrations import (

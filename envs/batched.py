@@ -23,48 +23,25 @@ import numpy as np
 from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 
+from checks import check_seed
 from envs.contexts import Context
+from envs.specs import ContextSpecMixin
 
-__all__ = ["LockstepBatchedEnv", "SingleRowEnv", "check_seeds", "validate_contexts"]
+__all__ = ["LockstepBatchedEnv", "SingleRowEnv", "check_seeds"]
 
 
-def check_seeds(seeds: Sequence[int], num_envs: int) -> list[int]:
-    """Validate one non-negative int seed per row (``ValueError`` naming the problem)."""
+def check_seeds(seeds: Sequence[int], num_envs: int, owner: str = "reset") -> list[int]:
+    """One seed per row, each checked by :func:`checks.check_seed` (a wrong type is a
+    ``TypeError``, a negative or too large seed or a wrong count a ``ValueError``)."""
     try:
         seeds = list(seeds)
     except TypeError:
-        raise TypeError(f"seeds must be a sequence of ints, got {type(seeds).__name__}") from None
+        raise TypeError(
+            f"{owner}: seeds must be a sequence of ints, got {type(seeds).__name__}"
+        ) from None
     if len(seeds) != num_envs:
-        raise ValueError(f"reset: need one seed per row ({num_envs}), got {len(seeds)}")
-    out = []
-    for seed in seeds:
-        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-            raise ValueError(f"reset: seeds must be non-negative ints, got {seed!r}")
-        out.append(int(seed))
-    return out
-
-
-def validate_contexts(family: Any, contexts: Sequence[Any]) -> list[Context]:
-    """``family.validate`` of each row's context, validating each distinct context once.
-
-    Rollouts repeat a few contexts over many rows; validating every row would cost more than the
-    episode's dynamics.
-    """
-    by_identity: dict[int, Context] = {}  # rows usually repeat the very same objects
-    by_value: dict[Context, Context] = {}
-    out = []
-    for context in contexts:
-        checked = by_identity.get(id(context))
-        if checked is None:
-            if isinstance(context, Context):
-                checked = by_value.get(context)
-                if checked is None:
-                    checked = by_value[context] = family.validate(context)
-                by_identity[id(context)] = checked
-            else:
-                checked = family.validate(context)
-        out.append(checked)
-    return out
+        raise ValueError(f"{owner}: need one seed per row ({num_envs}), got {len(seeds)}")
+    return [check_seed(seed, owner) for seed in seeds]
 
 
 class LockstepBatchedEnv(abc.ABC):
@@ -217,12 +194,14 @@ class LockstepBatchedEnv(abc.ABC):
         return self._observe(states), rewards, terminated, truncated
 
 
-class SingleRowEnv(gym.Env):
+class SingleRowEnv(ContextSpecMixin, gym.Env):
     """A Gymnasium env that is a thin wrapper around a one-row :class:`LockstepBatchedEnv`.
 
-    Subclasses build ``self._batch`` and the spaces in ``__init__``. ``reset(seed=...)`` seeds
-    ``self.np_random`` as every Gymnasium env does and draws the initial state from it with the
-    batched env's own sampler; ``options={"initial_state": s}`` starts from an explicit state.
+    Subclasses set ``self.context`` and build ``self._batch`` and the spaces in ``__init__``; the
+    env's spec records the context's parameters (:class:`~envs.specs.ContextSpecMixin`).
+    ``reset(seed=...)`` seeds ``self.np_random`` as every Gymnasium env does and draws the initial
+    state from it with the batched env's own sampler; ``options={"initial_state": s}`` starts from
+    an explicit state.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}

@@ -12,15 +12,15 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, is_dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from checks import check_number
 from envs.atomic import atomic_write
 from envs.contexts import Context
 from envs.domains import Domain, Expert
@@ -96,18 +96,13 @@ def collect_demonstrations(
             )
     if num_episodes is None:
         raise ValueError("collect_demonstrations: give num_episodes (or initial_states)")
-    context = domain.family.validate(context) if hasattr(domain.family, "validate") else context
+    context = domain.family.resolve(context)
     if expert is None:
         options = dict(env_options)
         if horizon is not None:
             options["horizon"] = horizon
         expert = domain.make_expert(context, **options)
-    if (
-        isinstance(action_noise, bool)
-        or not (isinstance(action_noise, int | float) and np.isfinite(action_noise))
-        or action_noise < 0
-    ):
-        raise ValueError(f"collect_demonstrations: action_noise must be >= 0, got {action_noise!r}")
+    check_number("collect_demonstrations", "action_noise", action_noise, minimum=0)
     acting: Expert = expert
     if action_noise > 0:
         env = domain.make_env(context, **env_options)
@@ -378,14 +373,6 @@ def _parquet_columns(obs_dim: int, act_dim: int) -> list[tuple[str, pa.DataType]
 
 
 # -- Minari -------------------------------------------------------------------------------------
-def _json_ready(value: Any) -> Any:
-    if is_dataclass(value) and not isinstance(value, type):
-        return asdict(value)
-    if isinstance(value, Context):
-        return value.as_dict()
-    return value
-
-
 def export_minari_dataset(
     episodes: Sequence[Episode],
     directory: str | os.PathLike,
@@ -402,16 +389,17 @@ def export_minari_dataset(
 
     The dataset goes to ``directory / dataset_id / "data"``, Minari's own layout, so with
     ``MINARI_DATASETS_PATH=directory`` ``minari.load_dataset(dataset_id)`` finds it; nothing is
-    written to the user's home directory. The env spec stores the context's parameters, so
-    ``dataset.recover_environment()`` rebuilds the env of that context.
+    written to the user's home directory. The env spec is that of ``domain.make_env(context,
+    **env_options)``: it stores the context's parameters (:class:`envs.specs.ContextSpecMixin`)
+    and the options, so ``dataset.recover_environment()`` rebuilds the env of that context.
 
     Args:
         episodes: episodes recorded in ``context`` (all of them).
         directory: root directory for datasets.
         dataset_id: Minari id, e.g. ``"unsure/sliding-block-mass65/expert-v0"``.
         domain: the domain the episodes come from.
-        context: their context.
-        env_options: the env options they were recorded with.
+        context: their context (any form of :func:`envs.contexts.resolve_context`).
+        env_options: the env options they were recorded with (the domain's options).
         author: dataset author.
         description: free text (default: names the context).
         algorithm_name: how the episodes were produced.
@@ -426,14 +414,13 @@ def export_minari_dataset(
     episodes = list(episodes)
     if not episodes:
         raise ValueError("export_minari_dataset: no episodes to export")
-    context = domain.family.validate(context) if hasattr(domain.family, "validate") else context
+    context = domain.family.resolve(context)
     others = sorted({ep.context_id for ep in episodes} - {context.id})
     if others:
         raise ValueError(
             f"export_minari_dataset: every episode must come from {context.id}; also got {others}"
         )
-    kwargs = {k: _json_ready(v) for k, v in dict(env_options or {}).items()}
-    env = gym.make(domain.env_id, context=context.as_dict(), **kwargs)
+    env = domain.make_env(context, **dict(env_options or {}))
     try:
         env_spec = env.spec
         observation_space, action_space = env.observation_space, env.action_space

@@ -11,25 +11,33 @@ Conventions shared by every domain:
   lets finite-horizon experts use time-varying gains).
 * A :class:`BatchedEnv` steps `B` parallel episodes, possibly of different contexts, in lock step.
   Episodes that ended keep returning their last observation with zero reward until the next reset.
+* Every ``context`` argument takes the forms of :func:`envs.contexts.resolve_context`.
+
+:class:`DomainBase` is what the four domains share: options held in a frozen config dataclass,
+per-call overrides, and resolving contexts before an env, a batched env or an expert is built.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import Any, Protocol, runtime_checkable
+import abc
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import fields, replace
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
 
-from envs.contexts import Context, ContextFamily
+from envs.contexts import Context, ContextFamily, ListedContextFamily, resolve_contexts
 
 __all__ = [
     "DOMAINS",
     "BatchedEnv",
     "Domain",
+    "DomainBase",
     "Expert",
     "get_domain",
     "register_domain",
+    "replace_config",
 ]
 
 
@@ -91,17 +99,104 @@ class Domain(Protocol):
     action_dim: int
     horizon: int
 
-    def make_env(self, context: Context, **options: Any) -> gym.Env:
+    def make_env(self, context: Any, **options: Any) -> gym.Env:
         """A Gymnasium env of ``context`` (options are the env's keyword arguments)."""
         ...
 
-    def make_expert(self, context: Context, **options: Any) -> Expert:
+    def make_expert(self, context: Any, **options: Any) -> Expert:
         """The expert (demonstrator) of ``context``."""
         ...
 
-    def make_batched_env(self, contexts: Sequence[Context], **options: Any) -> BatchedEnv:
+    def make_batched_env(self, contexts: Sequence[Any], **options: Any) -> BatchedEnv:
         """`len(contexts)` parallel episodes, one per given context, stepped together."""
         ...
+
+
+def replace_config(config: Any, options: Mapping[str, Any], owner: str = "options") -> Any:
+    """``dataclasses.replace(config, **options)``; a name that is not a field is a ``TypeError``
+    naming the known ones (as an unknown keyword argument is)."""
+    known = {f.name for f in fields(config)}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise TypeError(f"{owner}: unknown options {unknown}; known: {sorted(known)}")
+    return replace(config, **options) if options else config
+
+
+class DomainBase(abc.ABC):
+    """The shared part of every domain: options, overrides, context resolution.
+
+    A subclass names ``name``, ``env_id``, ``action_dim``, its ``family_class`` and its
+    ``config_class`` (a frozen dataclass with ``horizon`` and ``observation_dim``), and builds its
+    objects in :meth:`_env_kwargs`, :meth:`_make_batched_env` and :meth:`_make_expert`, which get
+    resolved contexts and the merged config.
+
+    Args:
+        **options: default ``config_class`` fields for every env, batched env and expert this
+            domain makes; the ``make_*`` methods accept the same fields as overrides. Unknown
+            options are a ``TypeError`` (unless the subclass passes extra env keyword arguments
+            through, ``passes_env_kwargs``).
+    """
+
+    name: ClassVar[str]
+    env_id: ClassVar[str]
+    action_dim: ClassVar[int]
+    family_class: ClassVar[type[ListedContextFamily]]
+    config_class: ClassVar[type]
+    passes_env_kwargs: ClassVar[bool] = False
+    """Whether options that are not config fields go on to the env (MuJoCo's stock arguments)."""
+
+    def __init__(self, **options: Any) -> None:
+        self.config = replace_config(self.config_class(), options, self.name)
+        self.family = self.family_class()
+
+    @property
+    def observation_dim(self) -> int:
+        """`O` with this domain's options."""
+        return self.config.observation_dim
+
+    @property
+    def horizon(self) -> int:
+        """Episode length in steps."""
+        return self.config.horizon
+
+    def _split_options(self, config: Any, options: Mapping[str, Any]) -> tuple[Any, dict]:
+        """``(config with the known fields replaced, the other options)``."""
+        known = {f.name for f in fields(self.config_class)}
+        extra = {k: v for k, v in options.items() if k not in known}
+        if not self.passes_env_kwargs:
+            return replace_config(config, options, self.name), {}
+        return replace_config(config, {k: options[k] for k in options if k in known}), extra
+
+    def make_env(self, context: Any, **options: Any) -> gym.Env:
+        """``gymnasium.make(env_id, context=..., **options)`` (with Gymnasium's checkers)."""
+        config, extra = self._split_options(self.config, options)
+        context = self.family.resolve(context)
+        return gym.make(self.env_id, context=context, **self._env_kwargs(config), **extra)
+
+    def make_batched_env(self, contexts: Sequence[Any], **options: Any) -> BatchedEnv:
+        """`len(contexts)` episodes stepped together, one per given context (any accepted form)."""
+        config, extra = self._split_options(self.config, options)
+        return self._make_batched_env(resolve_contexts(self.family, contexts), config, **extra)
+
+    def make_expert(self, context: Any, **options: Any) -> Expert:
+        """The expert of ``context``; config fields among ``options`` override the domain's, the
+        rest are the expert's own keyword arguments (see the subclass)."""
+        known = {f.name for f in fields(self.config_class)}
+        config = replace_config(self.config, {k: v for k, v in options.items() if k in known})
+        own = {k: v for k, v in options.items() if k not in known}
+        return self._make_expert(self.family.resolve(context), config, **own)
+
+    @abc.abstractmethod
+    def _env_kwargs(self, config: Any) -> dict[str, Any]:
+        """The registered env's keyword arguments for ``config`` (JSON-able: they go in specs)."""
+
+    @abc.abstractmethod
+    def _make_batched_env(self, contexts: list[Context], config: Any, **extra: Any) -> BatchedEnv:
+        """The batched env of resolved ``contexts``."""
+
+    @abc.abstractmethod
+    def _make_expert(self, context: Context, config: Any, **kwargs: Any) -> Expert:
+        """The expert of the resolved ``context``."""
 
 
 DOMAINS: dict[str, Callable[..., Domain]] = {}

@@ -46,13 +46,15 @@ configuration; the workbook's larger values make the pendulum ring down in well 
 unlike the device); voltage saturated at ``+-48 V``. A tip weight of mass ``m_t`` is a point mass
 at the pendulum's end.
 
-Contexts (labels "0".."6"; pendulum inertia about the pivot):
+Contexts (labels "0".."6"; pendulum inertia about the pivot; ``context=None`` is "0"):
 
     tip (g)        0          10         20         35         50         70         100
     J_p (kg m^2)   1.3313e-4  2.9954e-4  4.6595e-4  7.1557e-4  9.6518e-4  1.2980e-3  1.7972e-3
 
-a 13.5x range of inertia. ``distance(c, training) = min_j |log(J_p(c) / J_p(j))|`` (contexts that
-differ only in other parameters are at distance 0 under this measure).
+a 13.5x range of inertia. Any tip weight from 0 to 1 kg is a context, and every other device
+parameter may vary within the bounds of :class:`FurutaContextFamily`.
+``distance(c, training) = min_j |log(J_p(c) / J_p(j))|`` (contexts that differ only in other
+parameters are at distance 0 under this measure).
 
 Why this device. A tip weight changes the pendulum's own dynamics very little (its natural frequency
 ``sqrt(M g l / J_p)`` moves by at most ``sqrt(1.5)`` between a bare rod and a point mass); what
@@ -60,13 +62,12 @@ makes it matter is its coupling to the arm: the tip's inertia at the arm's end r
 (``m_t L_r^2 / J_r``, 0 to 3.1 here) and the reaction torque the swinging pendulum puts on the motor
 (about ``M g L_r``). A controller built for a light pendulum commands too little torque, too late,
 for a heavy one. The stock ``+-10 V`` amplifier (stall torque 0.05 N m) cannot swing up and hold a
-heavy tip: in ``Furuta-v0`` (tips 0..18 g, a 3.25x inertia range, the previous expert) the expert
-succeeded in only 38%, 25%, 12% and 0% of 4-s episodes with 30, 45, 60 and 80 g, while the tips it
-could handle were too similar for imitation (a BBB policy trained on 18 g swung up all seven
-contexts with flat uncertainty). At ``+-15 V``, the QUBE amplifier's maximum, the expert below
-succeeds in 91% of episodes with 20 g and 11% with 30 g. At ``+-48 V`` (stall torque 0.24 N m at 5.7
-A, beyond the QUBE's amplifier and its motor's continuous rating: this stands for a stronger
-direct-drive actuator on the same mechanics) the expert swings up and balances every listed context,
+heavy tip, and the tips it can handle are too similar for imitation to fail between them; the
+QUBE amplifier's maximum, ``+-15 V``, still fails from about 30 g on (measure it with
+:func:`compute_swing_up_success` on the expert's episodes in contexts with
+``voltage_limit=15.0``). At ``+-48 V`` (stall torque 0.24 N m at 5.7 A, beyond the QUBE's amplifier
+and its motor's continuous rating: this stands for a stronger direct-drive actuator on the same
+mechanics) the expert swings up and balances every listed context,
 and the contexts have structure (``benchmarks/bench_furuta_transfer.py``,
 ``benchmarks/results/furuta_transfer.json``): the expert *built for* 0 g succeeds on 0, 10, 20 g and
 in 72%, 16%, 8%, 0% of episodes with 35, 50, 70, 100 g (50 per cell); a BBB policy imitating the 0 g
@@ -111,16 +112,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from types import MappingProxyType
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from envs.batched import LockstepBatchedEnv, SingleRowEnv, validate_contexts
-from envs.contexts import Context, param_value
-from envs.domains import register_domain
+from checks import check_bool, check_choice, check_int, check_number, check_positive
+from envs.batched import LockstepBatchedEnv, SingleRowEnv
+from envs.contexts import Context, ListedContextFamily, resolve_contexts
+from envs.domains import DomainBase, register_domain, replace_config
 from envs.lqr import (
     InfiniteHorizonLQRSolution,
     discretise_zero_order_hold,
@@ -166,14 +168,22 @@ _DEFAULT_PARAMETERS = MappingProxyType(
         "voltage_limit": 48.0,
     }
 )
-_POSITIVE = {
-    "arm_length",
-    "arm_mass",
-    "motor_resistance",
-    "pendulum_length",
-    "pendulum_mass",
-    "voltage_limit",
-}
+# Physical bounds of every parameter (SI units), FurutaContextFamily's docstring says why.
+_PARAMETER_BOUNDS = MappingProxyType(
+    {
+        "arm_damping": (0.0, 2.7e-3),
+        "arm_length": (0.05, 0.4),
+        "arm_mass": (0.04, 1.0),
+        "hub_inertia": (0.0, 1e-4),
+        "motor_constant": (0.0, 0.084),
+        "motor_resistance": (4.2, 16.8),
+        "pendulum_damping": (0.0, 5e-4),
+        "pendulum_length": (0.05, 0.5),
+        "pendulum_mass": (0.005, 0.25),
+        "tip_mass": (0.0, 1.0),
+        "voltage_limit": (1.0, 48.0),
+    }
+)
 _LISTED_TIP_MASSES = (0.0, 0.01, 0.02, 0.035, 0.05, 0.07, 0.1)
 
 
@@ -205,21 +215,13 @@ class FurutaConfig:
     """Largest ``|theta_dot|``, ``|alpha_dot|`` allowed in an explicit initial state (rad/s)."""
 
     def __post_init__(self) -> None:
+        owner = "FurutaConfig"
         for name in ("num_substeps", "horizon"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"FurutaConfig: {name} must be an int >= 1, got {value!r}")
-        if self.observation not in _OBSERVATIONS:
-            raise ValueError(
-                f"FurutaConfig: observation must be one of {_OBSERVATIONS}, got "
-                f"{self.observation!r}"
-            )
-        if not isinstance(self.observe_context, bool):
-            raise TypeError("FurutaConfig: observe_context must be a bool")
+            check_int(owner, name, getattr(self, name), minimum=1)
+        check_choice(owner, "observation", self.observation, _OBSERVATIONS)
+        check_bool(owner, "observe_context", self.observe_context)
         for name in ("dt", "initial_speed_bound"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"FurutaConfig: {name} must be a positive number, got {value!r}")
+            check_positive(owner, name, getattr(self, name))
         for name in (
             "pendulum_angle_cost",
             "arm_angle_cost",
@@ -227,22 +229,12 @@ class FurutaConfig:
             "voltage_cost",
             "initial_noise",
         ):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"FurutaConfig: {name} must be a number >= 0, got {value!r}")
+            check_number(owner, name, getattr(self, name), minimum=0)
 
     @property
     def observation_dim(self) -> int:
         """`O`: 6 (trig) or 4 (state), plus 1 with the tip mass."""
         return (6 if self.observation == "trig" else 4) + int(self.observe_context)
-
-
-def _updated_config(config: FurutaConfig, options: Mapping[str, Any]) -> FurutaConfig:
-    known = {f.name for f in fields(FurutaConfig)}
-    unknown = sorted(set(options) - known)
-    if unknown:
-        raise TypeError(f"Furuta: unknown options {unknown}; known: {sorted(known)}")
-    return replace(config, **options) if options else config
 
 
 # -- contexts -----------------------------------------------------------------------------------
@@ -252,58 +244,54 @@ def compute_pendulum_inertia(context: Context) -> float:
     return context["pendulum_mass"] * length**2 / 3.0 + context["tip_mass"] * length**2
 
 
-class FurutaContextFamily:
+class FurutaContextFamily(ListedContextFamily):
     """Tip weights on the QUBE-Servo 2 pendulum (see the module docstring for the table).
 
     A context records every device parameter (``parameter_names``); :meth:`make_context` fills in
     the defaults for those not given, so ``make_context(tip_mass=0.01)`` is the device with a 10 g
     weight. ``distance`` is ``min_j |log(J_p / J_p,j)|``.
+
+    Bounds (inclusive, SI units; the default in brackets):
+
+    ==================  ==============  ==========  ===========================================
+    parameter           bounds          default     why
+    ==================  ==============  ==========  ===========================================
+    tip_mass            0 .. 1 kg       0           10x the heaviest listed tip
+    pendulum_mass       0.005 .. 0.25   0.024       about /5 .. x10
+    pendulum_length     0.05 .. 0.5 m   0.129
+    arm_mass            0.04 .. 1 kg    0.095       a lighter arm under a 1 kg tip needs a
+                                                    finer integration step
+    arm_length          0.05 .. 0.4 m   0.085
+    hub_inertia         0 .. 1e-4       4.653e-6    kg m^2
+    motor_constant      0 .. 0.084      0.042       N m / A; 0 is no motor; up to twice the QUBE's
+    motor_resistance    4.2 .. 16.8     8.4         ohm; half to twice the QUBE's
+    arm_damping         0 .. 2.7e-3     2.7e-4      N m s / rad; 0 to 10x
+    pendulum_damping    0 .. 5e-4       5e-5        N m s / rad; 0 to 10x
+    voltage_limit       1 .. 48 V       48
+    ==================  ==============  ==========  ===========================================
+
+    The bounds keep every combination integrable at the default step (RK4, 1 ms): a test runs all
+    2,048 corners of the box for a whole episode of alternating full-voltage pushes and checks
+    that the states stay finite. A motor much stronger, or an arm much lighter, than these spins
+    the arm faster than a 1 ms step resolves (``FloatingPointError`` from the dynamics).
     """
 
-    domain: str = DOMAIN_NAME
-    parameter_names: tuple[str, ...] = tuple(sorted(_DEFAULT_PARAMETERS))
+    domain = DOMAIN_NAME
+    parameter_names = tuple(sorted(_DEFAULT_PARAMETERS))
+    parameter_bounds = _PARAMETER_BOUNDS
+    default_label = "0"
 
-    def contexts(self) -> Sequence[Context]:
-        """Tip masses 0, 10, 20, 35, 50, 70, 100 g, labelled "0" .. "6"."""
-        return tuple(
-            self.make_context(label=str(i), tip_mass=m) for i, m in enumerate(_LISTED_TIP_MASSES)
-        )
+    def _listed_params(self) -> Iterable[tuple[str, Mapping[str, float]]]:
+        return ((str(i), {"tip_mass": m}) for i, m in enumerate(_LISTED_TIP_MASSES))
 
-    def make_context(self, label: str | None = None, **params: float) -> Context:
-        """A context from any subset of ``parameter_names`` (defaults for the rest)."""
-        unknown = sorted(set(params) - set(self.parameter_names))
-        if unknown:
-            raise ValueError(
-                f"Furuta: unknown context parameters {unknown}; known: {list(self.parameter_names)}"
-            )
-        values = dict(_DEFAULT_PARAMETERS)
-        for name, value in params.items():
-            values[name] = param_value("Furuta", name, value)
-        for name, value in values.items():
-            if not math.isfinite(value):
-                raise ValueError(f"Furuta: {name} must be finite, got {value!r}")
-            if name in _POSITIVE and value <= 0:
-                raise ValueError(f"Furuta: {name} must be positive, got {value!r}")
-            if value < 0:
-                raise ValueError(f"Furuta: {name} must be >= 0, got {value!r}")
-        return Context.from_mapping(self.domain, values, label=label)
+    def default_params(self, params: Mapping[str, float]) -> dict[str, float]:
+        """The device's parameters with ``params`` replacing some of them."""
+        return {**_DEFAULT_PARAMETERS, **params}
 
-    def validate(self, context: Context | Mapping[str, float] | None) -> Context:
-        """Return ``context`` checked (a mapping is built into a context; ``None`` is no tip)."""
-        if context is None:
-            return self.make_context(label="0")
-        if isinstance(context, Mapping):
-            return self.make_context(**context)
-        if not isinstance(context, Context):
-            raise TypeError(f"Furuta: context must be a Context, got {type(context).__name__}")
-        if context.domain != self.domain:
-            raise ValueError(f"Furuta: context {context.id} belongs to another domain")
-        return self.make_context(label=context.label, **context.as_dict())
-
-    def distance(self, context: Context, training: Iterable[Context]) -> float:
+    def distance(self, context: Any, training: Iterable[Any]) -> float:
         """``min_j |log(J_p(context) / J_p(training_j))|`` (``ValueError`` if none are given)."""
-        inertia = compute_pendulum_inertia(self.validate(context))
-        others = [compute_pendulum_inertia(self.validate(c)) for c in training]
+        inertia = compute_pendulum_inertia(self.resolve(context))
+        others = [compute_pendulum_inertia(self.resolve(c)) for c in training]
         if not others:
             raise ValueError("Furuta.distance: no training contexts given")
         return min(abs(math.log(inertia / j)) for j in others)
@@ -418,7 +406,7 @@ def compute_furuta_energy(states: np.ndarray, dyn: FurutaDynamics) -> np.ndarray
 
 def compute_furuta_linearisation(context: Context) -> tuple[np.ndarray, np.ndarray]:
     """Continuous-time ``(A_c 4 x 4, B_c 4 x 1)`` about upright rest, input in volts."""
-    dyn = FurutaDynamics.from_contexts([FurutaContextFamily().validate(context)])
+    dyn = FurutaDynamics.from_contexts([FurutaContextFamily().resolve(context)])
     a, b, c = dyn.a[0], dyn.b[0], dyn.c[0]
     inverse_mass = np.linalg.inv(np.array([[a, c], [c, b]]))
     stiffness = np.array([[0.0, 0.0], [0.0, dyn.g_c[0]]])
@@ -453,10 +441,9 @@ class FurutaBatchedEnv(LockstepBatchedEnv):
     state_dim = 4
     action_dim = 1
 
-    def __init__(self, contexts: Sequence[Context], config: FurutaConfig | None = None) -> None:
+    def __init__(self, contexts: Sequence[Any], config: FurutaConfig | None = None) -> None:
         config = FurutaConfig() if config is None else config
-        family = FurutaContextFamily()
-        contexts = validate_contexts(family, contexts)
+        contexts = resolve_contexts(FurutaContextFamily(), contexts)
         super().__init__(contexts, horizon=config.horizon)
         self.config = config
         self.dynamics = FurutaDynamics.from_contexts(contexts)
@@ -546,22 +533,23 @@ class FurutaEnv(SingleRowEnv):
     """``unsure/Furuta-v1``: one simulated pendulum, QUBE-Servo 2 mechanics (module docstring).
 
     Args:
-        context: a Furuta :class:`~envs.contexts.Context`, a mapping of parameters (JSON friendly;
-            defaults fill the rest), or ``None`` for the device without a tip weight.
+        context: any form of :func:`envs.contexts.resolve_context` (a ``Context``, an index, a
+            label ``"0"``..``"6"``, a mapping of parameters with defaults for the rest), or
+            ``None`` for the device without a tip weight.
         **options: fields of :class:`FurutaConfig`.
     """
 
     def __init__(
         self,
-        context: Context | Mapping[str, float] | None = None,
+        context: Any = None,
         render_mode: str | None = None,
         **options: Any,
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"FurutaEnv: no render modes, got render_mode={render_mode!r}")
         self.render_mode = None
-        self.config = _updated_config(FurutaConfig(), options)
-        self.context = FurutaContextFamily().validate(context)
+        self.config = replace_config(FurutaConfig(), options, "FurutaEnv")
+        self.context = FurutaContextFamily().resolve(context)
         self._batch = FurutaBatchedEnv([self.context], self.config)
         speed = float(_velocity_bound(self._batch.dynamics, self.config)[0])
         if self.config.observation == "trig":
@@ -608,15 +596,16 @@ class FurutaExpertConfig:
     """LQR input cost (per volt squared)."""
 
     def __post_init__(self) -> None:
+        owner = "FurutaExpertConfig"
+        if not isinstance(self.lqr_state_cost, tuple):
+            raise TypeError(f"{owner}: lqr_state_cost must be a tuple of 4 numbers")
+        if len(self.lqr_state_cost) != 4:
+            raise ValueError(f"{owner}: lqr_state_cost needs 4 entries")
         for f in fields(self):
             values = getattr(self, f.name)
             for value in values if isinstance(values, tuple) else (values,):
-                if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                    raise ValueError(f"FurutaExpertConfig: {f.name} must be >= 0, got {values!r}")
-        if len(self.lqr_state_cost) != 4:
-            raise ValueError("FurutaExpertConfig: lqr_state_cost needs 4 entries")
-        if self.lqr_voltage_cost <= 0:
-            raise ValueError("FurutaExpertConfig: lqr_voltage_cost must be > 0")
+                check_number(owner, f.name, value, minimum=0)
+        check_positive(owner, "lqr_voltage_cost", self.lqr_voltage_cost)
 
 
 class FurutaSwingUpExpert:
@@ -654,11 +643,11 @@ class FurutaSwingUpExpert:
 
     def __init__(
         self,
-        context: Context,
+        context: Any,
         config: FurutaConfig | None = None,
         expert_config: FurutaExpertConfig | None = None,
     ) -> None:
-        self.context = FurutaContextFamily().validate(context)
+        self.context = FurutaContextFamily().resolve(context)
         if self.context["motor_constant"] <= 0:
             raise ValueError("FurutaSwingUpExpert: the context has no motor (motor_constant = 0)")
         self.config = FurutaConfig() if config is None else config
@@ -722,46 +711,30 @@ class FurutaSwingUpExpert:
 
 
 # -- the domain ---------------------------------------------------------------------------------
-class FurutaDomain:
-    """The Furuta-pendulum :class:`~envs.domains.Domain`.
+class FurutaDomain(DomainBase):
+    """The Furuta-pendulum :class:`~envs.domains.Domain` (options: :class:`FurutaConfig`)."""
 
-    Args:
-        **options: default :class:`FurutaConfig` fields for every env, batched env and expert this
-            domain makes; the ``make_*`` methods accept the same fields as overrides.
-    """
+    name = DOMAIN_NAME
+    env_id = ENV_ID
+    action_dim = 1
+    family_class = FurutaContextFamily
+    config_class = FurutaConfig
 
-    name: str = DOMAIN_NAME
-    env_id: str = ENV_ID
-    action_dim: int = 1
+    def _env_kwargs(self, config: FurutaConfig) -> dict[str, Any]:
+        return asdict(config)
 
-    def __init__(self, **options: Any) -> None:
-        self.config = _updated_config(FurutaConfig(), options)
-        self.family = FurutaContextFamily()
+    def _make_batched_env(self, contexts: list[Context], config: FurutaConfig) -> FurutaBatchedEnv:
+        return FurutaBatchedEnv(contexts, config)
 
-    @property
-    def observation_dim(self) -> int:
-        """`O` with this domain's options."""
-        return self.config.observation_dim
-
-    @property
-    def horizon(self) -> int:
-        """Episode length in steps."""
-        return self.config.horizon
-
-    def make_env(self, context: Context, **options: Any) -> gym.Env:
-        """``gymnasium.make(env_id, context=context, **options)`` (with Gymnasium's checkers)."""
-        config = _updated_config(self.config, options)
-        return gym.make(self.env_id, context=self.family.validate(context), **asdict(config))
-
-    def make_batched_env(self, contexts: Sequence[Context], **options: Any) -> FurutaBatchedEnv:
-        """`len(contexts)` pendulums stepped together."""
-        return FurutaBatchedEnv(contexts, _updated_config(self.config, options))
-
-    def make_expert(
-        self, context: Context, *, expert_config: FurutaExpertConfig | None = None, **options: Any
+    def _make_expert(
+        self,
+        context: Context,
+        config: FurutaConfig,
+        *,
+        expert_config: FurutaExpertConfig | None = None,
     ) -> FurutaSwingUpExpert:
-        """The swing-up-and-balance expert of ``context``."""
-        return FurutaSwingUpExpert(context, _updated_config(self.config, options), expert_config)
+        """The swing-up-and-balance expert."""
+        return FurutaSwingUpExpert(context, config, expert_config)
 
 
 register_domain(DOMAIN_NAME, FurutaDomain)

@@ -275,7 +275,8 @@ def rollout(
 
     Args:
         domain: the :class:`~envs.domains.Domain`.
-        contexts: the contexts (each gets ``num_episodes`` rows).
+        contexts: the contexts (each gets ``num_episodes`` rows), in any form of
+            :func:`envs.contexts.resolve_context`.
         policy: a window policy (see the module docstring), an :class:`ExpertPolicy`, or an
             expert (wrapped in an :class:`ExpertPolicy`).
         num_episodes: episodes per context.
@@ -294,7 +295,7 @@ def rollout(
     Returns:
         A :class:`RolloutResult`.
     """
-    contexts = list(contexts)
+    contexts = [domain.family.resolve(c) for c in contexts]
     if not contexts:
         raise ValueError("rollout: no contexts given")
     check_int("rollout", "num_episodes", num_episodes, minimum=1)

@@ -18,10 +18,10 @@ the original's time scale and control authority (a 20-step episode lasts 20 time
 * ``"thakur2019"``: the original's update ``x' = x + dt v``, ``v' = v + g dt / m u``: it drops the
   ``g dt^2 / (2m) u`` term a force held over the step adds to the position, so it is not the
   discretisation of any continuous double integrator; it is kept to reproduce the original's
-  numbers (``original-code-facts.md`` sections 1.1 and 9.B.5), which it does exactly at the
-  defaults.
+  numbers, which it does exactly at the defaults (``sliding_block/Sliding_Block.py`` of
+  github.com/sanjaythakur/Uncertainty-aware-Imitation-Learning-on-Multiple-Tasks-using-Bayesian-Neural-Networks).
 
-(An earlier reading, ``dt = 0.1`` for both updates, makes the 20-step episode last 2 time units:
+(Reading ``dt = 0.1`` into both updates instead makes the 20-step episode last 2 time units:
 heavy blocks can then barely be moved, the optimal policy hardly acts, and the infinite-horizon
 gain's regret reaches several hundred percent. That is a different task from the paper's.)
 
@@ -45,24 +45,28 @@ explicit start state (``options={"initial_state": [x, v]}``, or ``initial_states
 env) must lie in the same box. :func:`get_thakur2019_grid_initial_states` gives the original's 6 x 6
 training grid and :func:`get_thakur2019_validation_initial_states` its 6 validation starts.
 
-Contexts: the listed contexts are the integer masses 1..100 (the original evaluates all of them and
-trains on subsets; :func:`get_thakur2019_training_contexts` maps its context codes to masses). The
-distance of a context from training contexts is ``min_j |log(m / m_j)|``.
+Contexts: the listed contexts are the integer masses 1..100, labelled ``"1"``..``"100"`` (the
+original evaluates all of them and trains on subsets; :func:`get_thakur2019_training_contexts` maps
+its context codes to masses); ``context=None`` is mass 65. Any mass in ``[0.1, 1000]`` kg is a
+context (:class:`SlidingBlockContextFamily`). The distance of a context from training contexts is
+``min_j |log(m / m_j)|``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass
+from types import MappingProxyType
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from envs.batched import LockstepBatchedEnv, SingleRowEnv, validate_contexts
-from envs.contexts import Context, param_value
-from envs.domains import register_domain
+from checks import check_bool, check_choice, check_int, check_number, check_positive
+from envs.batched import LockstepBatchedEnv, SingleRowEnv
+from envs.contexts import Context, ListedContextFamily, resolve_contexts
+from envs.domains import DomainBase, register_domain, replace_config
 from envs.lqr import (
     FiniteHorizonLQRSolution,
     InfiniteHorizonLQRSolution,
@@ -117,29 +121,14 @@ class SlidingBlockConfig:
     """Seeded starts are ``U(-b, b)`` in ``x`` and ``v``; explicit starts must lie in the box."""
 
     def __post_init__(self) -> None:
-        if self.discretisation not in _DISCRETISATIONS:
-            raise ValueError(
-                f"SlidingBlockConfig: discretisation must be one of {_DISCRETISATIONS}, got "
-                f"{self.discretisation!r}"
-            )
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 1:
-            raise ValueError(
-                f"SlidingBlockConfig: horizon must be an int >= 1, got {self.horizon!r}"
-            )
-        if not isinstance(self.observe_context, bool):
-            raise TypeError("SlidingBlockConfig: observe_context must be a bool")
-        for name in ("dt", "force_gain", "force_limit", "initial_state_bound"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(
-                    f"SlidingBlockConfig: {name} must be a positive number, got {value!r}"
-                )
+        owner = "SlidingBlockConfig"
+        check_choice(owner, "discretisation", self.discretisation, _DISCRETISATIONS)
+        check_int(owner, "horizon", self.horizon, minimum=1)
+        check_bool(owner, "observe_context", self.observe_context)
+        for name in ("dt", "force_gain", "force_limit", "initial_state_bound", "force_cost"):
+            check_positive(owner, name, getattr(self, name))
         for name in ("position_cost", "velocity_cost"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"SlidingBlockConfig: {name} must be >= 0, got {value!r}")
-        if not (isinstance(self.force_cost, int | float) and self.force_cost > 0):
-            raise ValueError(f"SlidingBlockConfig: force_cost must be > 0, got {self.force_cost!r}")
+            check_number(owner, name, getattr(self, name), minimum=0)
 
     @property
     def state_cost_matrix(self) -> np.ndarray:
@@ -157,61 +146,37 @@ class SlidingBlockConfig:
         return 3 if self.observe_context else 2
 
 
-def _updated_config(config: SlidingBlockConfig, options: Mapping[str, Any]) -> SlidingBlockConfig:
-    known = {f.name for f in fields(SlidingBlockConfig)}
-    unknown = sorted(set(options) - known)
-    if unknown:
-        raise TypeError(f"SlidingBlock: unknown options {unknown}; known: {sorted(known)}")
-    return replace(config, **options) if options else config
-
-
 # -- contexts -----------------------------------------------------------------------------------
-class SlidingBlockContextFamily:
-    """Block masses. Listed: 1, 2, ..., 100 (labels ``"1"`` .. ``"100"``).
+class SlidingBlockContextFamily(ListedContextFamily):
+    """Block masses. Listed: 1, 2, ..., 100 kg (labels ``"1"`` .. ``"100"``); default 65 kg.
+
+    Bounds: any mass in ``[0.1, 1000]`` kg, ten times lighter than the lightest listed block and
+    ten times heavier than the heaviest, for extrapolation studies; the LQR expert and the
+    dynamics stay finite over the whole range (tested at both ends). Lighter blocks would make
+    ``g / m`` so large that one step's force throws the block beyond any float cost.
 
     ``distance(c, training) = min_j |log(m_c / m_j)|``: a mass ratio, symmetric in heavier and
     lighter, and what the dynamics depend on (``B`` scales with ``1 / m``).
     """
 
-    domain: str = DOMAIN_NAME
-    parameter_names: tuple[str, ...] = ("mass",)
+    domain = DOMAIN_NAME
+    parameter_names = ("mass",)
+    parameter_bounds = MappingProxyType({"mass": (0.1, 1000.0)})
+    default_label = "65"
 
-    def contexts(self) -> Sequence[Context]:
-        """The integer masses 1..100 in increasing order."""
-        return tuple(self.make_context(label=str(m), mass=float(m)) for m in range(1, 101))
+    def _listed_params(self) -> Iterable[tuple[str, Mapping[str, float]]]:
+        return ((str(m), {"mass": float(m)}) for m in range(1, 101))
 
-    def make_context(self, label: str | None = None, **params: float) -> Context:
-        """A context from ``mass=...`` (required, finite, > 0)."""
-        unknown = sorted(set(params) - set(self.parameter_names))
-        if unknown:
-            raise ValueError(
-                f"SlidingBlock: unknown context parameters {unknown}; the only parameter is 'mass'"
-            )
+    def default_params(self, params: Mapping[str, float]) -> dict[str, float]:
+        """The mass has no default: a context needs ``mass=...``."""
         if "mass" not in params:
             raise ValueError("SlidingBlock: a context needs mass=...")
-        mass = param_value("SlidingBlock", "mass", params["mass"])
-        if not math.isfinite(mass) or mass <= 0:
-            raise ValueError(f"SlidingBlock: mass must be a positive finite number, got {mass!r}")
-        return Context(domain=self.domain, params=(("mass", mass),), label=label)
+        return dict(params)
 
-    def validate(self, context: Context | Mapping[str, float] | None) -> Context:
-        """Return ``context`` checked (a mapping is built into a context; ``None`` is mass 65)."""
-        if context is None:
-            return self.make_context(mass=65.0)
-        if isinstance(context, Mapping):
-            return self.make_context(**context)
-        if not isinstance(context, Context):
-            raise TypeError(
-                f"SlidingBlock: context must be a Context, got {type(context).__name__}"
-            )
-        if context.domain != self.domain:
-            raise ValueError(f"SlidingBlock: context {context.id} belongs to another domain")
-        return self.make_context(label=context.label, **context.as_dict())
-
-    def distance(self, context: Context, training: Iterable[Context]) -> float:
+    def distance(self, context: Any, training: Iterable[Any]) -> float:
         """``min_j |log(m / m_j)|`` over the training contexts (``ValueError`` if none)."""
-        mass = self.validate(context)["mass"]
-        training_masses = [self.validate(c)["mass"] for c in training]
+        mass = self.resolve(context)["mass"]
+        training_masses = [self.resolve(c)["mass"] for c in training]
         if not training_masses:
             raise ValueError("SlidingBlock.distance: no training contexts given")
         return min(abs(math.log(mass / m)) for m in training_masses)
@@ -296,12 +261,9 @@ class SlidingBlockBatchedEnv(LockstepBatchedEnv):
     state_dim = 2
     action_dim = 1
 
-    def __init__(
-        self, contexts: Sequence[Context], config: SlidingBlockConfig | None = None
-    ) -> None:
+    def __init__(self, contexts: Sequence[Any], config: SlidingBlockConfig | None = None) -> None:
         config = SlidingBlockConfig() if config is None else config
-        family = SlidingBlockContextFamily()
-        contexts = validate_contexts(family, contexts)
+        contexts = resolve_contexts(SlidingBlockContextFamily(), contexts)
         super().__init__(contexts, horizon=config.horizon)
         self.config = config
         self.masses = np.array([c["mass"] for c in contexts])
@@ -327,8 +289,9 @@ class SlidingBlockBatchedEnv(LockstepBatchedEnv):
 
     def _advance(self, states: np.ndarray, actions: np.ndarray):
         # Elementwise NumPy only (no matmul, whose blocking depends on the batch size), so a one-row
-        # and a many-row batch do bit-identical arithmetic per row; in-place ufuncs because each
-        # NumPy call costs about a microsecond at these sizes.
+        # and a many-row batch do bit-identical arithmetic per row; in-place ufuncs because at these
+        # sizes a NumPy call's overhead is the cost (python -m timeit -s "import numpy as np;
+        # a = np.zeros(64)" "np.multiply(a, 2.0, out=a)").
         action = np.maximum(actions[:, 0], -1.0)
         np.minimum(action, 1.0, out=action)
         x, v = states[:, 0], states[:, 1]
@@ -356,22 +319,23 @@ class SlidingBlockEnv(SingleRowEnv):
     """``unsure/SlidingBlock-v0``: one sliding block (see the module docstring).
 
     Args:
-        context: a :class:`~envs.contexts.Context` of this domain, a ``{"mass": m}`` mapping (JSON
-            friendly, for env specs), or ``None`` for mass 65 (the original's training mass).
+        context: any form of :func:`envs.contexts.resolve_context` (a ``Context``, an index, a
+            label such as ``"65"``, ``{"mass": m}``), or ``None`` for mass 65 (the original's
+            training mass).
         **options: fields of :class:`SlidingBlockConfig`.
     """
 
     def __init__(
         self,
-        context: Context | Mapping[str, float] | None = None,
+        context: Any = None,
         render_mode: str | None = None,
         **options: Any,
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"SlidingBlockEnv: no render modes, got render_mode={render_mode!r}")
         self.render_mode = None
-        self.config = _updated_config(SlidingBlockConfig(), options)
-        self.context = SlidingBlockContextFamily().validate(context)
+        self.config = replace_config(SlidingBlockConfig(), options, "SlidingBlockEnv")
+        self.context = SlidingBlockContextFamily().resolve(context)
         self._batch = SlidingBlockBatchedEnv([self.context], self.config)
         mass = self.context["mass"]
         bounds = _reachable_bounds(mass, self.config)
@@ -404,17 +368,15 @@ class SlidingBlockLQRExpert:
 
     def __init__(
         self,
-        context: Context,
+        context: Any,
         config: SlidingBlockConfig | None = None,
         *,
         gains: str = "infinite_horizon",
     ) -> None:
-        if gains not in ("infinite_horizon", "finite_horizon"):
-            raise ValueError(
-                f"SlidingBlockLQRExpert: gains must be 'infinite_horizon' or 'finite_horizon', got "
-                f"{gains!r}"
-            )
-        self.context = SlidingBlockContextFamily().validate(context)
+        check_choice(
+            "SlidingBlockLQRExpert", "gains", gains, ("infinite_horizon", "finite_horizon")
+        )
+        self.context = SlidingBlockContextFamily().resolve(context)
         self.config = SlidingBlockConfig() if config is None else config
         self.gains_kind = gains
         self.a, self.b = make_sliding_block_matrices(self.context["mass"], self.config)
@@ -466,42 +428,28 @@ class SlidingBlockLQRExpert:
 
 
 # -- the domain ---------------------------------------------------------------------------------
-class SlidingBlockDomain:
-    """The sliding-block :class:`~envs.domains.Domain`.
+class SlidingBlockDomain(DomainBase):
+    """The sliding-block :class:`~envs.domains.Domain` (options: :class:`SlidingBlockConfig`)."""
 
-    Args:
-        **options: default :class:`SlidingBlockConfig` fields for every env, batched env and expert
-            this domain makes; the ``make_*`` methods accept the same fields as overrides.
-    """
+    name = DOMAIN_NAME
+    env_id = ENV_ID
+    action_dim = 1
+    family_class = SlidingBlockContextFamily
+    config_class = SlidingBlockConfig
 
-    name: str = DOMAIN_NAME
-    env_id: str = ENV_ID
-    action_dim: int = 1
+    def _env_kwargs(self, config: SlidingBlockConfig) -> dict[str, Any]:
+        return asdict(config)
 
-    def __init__(self, **options: Any) -> None:
-        self.config = _updated_config(SlidingBlockConfig(), options)
-        self.family = SlidingBlockContextFamily()
-
-    @property
-    def observation_dim(self) -> int:
-        """`O` with this domain's options."""
-        return self.config.observation_dim
-
-    @property
-    def horizon(self) -> int:
-        """Episode length in steps."""
-        return self.config.horizon
-
-    def make_env(self, context: Context, **options: Any) -> gym.Env:
-        """``gymnasium.make(env_id, context=context, **options)`` (with Gymnasium's checkers)."""
-        config = _updated_config(self.config, options)
-        return gym.make(self.env_id, context=self.family.validate(context), **asdict(config))
-
-    def make_batched_env(
-        self, contexts: Sequence[Context], **options: Any
+    def _make_batched_env(
+        self, contexts: list[Context], config: SlidingBlockConfig
     ) -> SlidingBlockBatchedEnv:
-        """`len(contexts)` blocks stepped together."""
-        return SlidingBlockBatchedEnv(contexts, _updated_config(self.config, options))
+        return SlidingBlockBatchedEnv(contexts, config)
+
+    def _make_expert(
+        self, context: Context, config: SlidingBlockConfig, *, gains: str = "infinite_horizon"
+    ) -> SlidingBlockLQRExpert:
+        """The LQR expert (``gains="infinite_horizon"`` or ``"finite_horizon"``)."""
+        return SlidingBlockLQRExpert(context, config, gains=gains)
 
     def get_initial_states(self, name: str) -> np.ndarray:
         """The original's start states: ``"thakur2019-grid"`` or ``"thakur2019-validation"``."""
@@ -513,12 +461,6 @@ class SlidingBlockDomain:
             f"SlidingBlock: unknown initial-state set {name!r}; known: 'thakur2019-grid', "
             "'thakur2019-validation'"
         )
-
-    def make_expert(
-        self, context: Context, *, gains: str = "infinite_horizon", **options: Any
-    ) -> SlidingBlockLQRExpert:
-        """The LQR expert of ``context`` (``gains="infinite_horizon"`` or ``"finite_horizon"``)."""
-        return SlidingBlockLQRExpert(context, _updated_config(self.config, options), gains=gains)
 
 
 register_domain(DOMAIN_NAME, SlidingBlockDomain)

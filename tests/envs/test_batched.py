@@ -1,11 +1,14 @@
 """Lock-step bookkeeping of the batched envs, with a toy env whose rows terminate early."""
 
+from types import MappingProxyType
+
 import numpy as np
 import pytest
 from gymnasium.error import ResetNeeded
 
 from envs import Context, rollout
 from envs.batched import LockstepBatchedEnv
+from envs.contexts import ListedContextFamily
 
 
 class _CountdownBatchedEnv(LockstepBatchedEnv):
@@ -35,8 +38,27 @@ class _CountdownBatchedEnv(LockstepBatchedEnv):
         return states.copy()
 
 
+class _CountdownFamily(ListedContextFamily):
+    """Countdowns of 1 to 9 steps."""
+
+    domain = "Countdown"
+    parameter_names = ("steps",)
+    parameter_bounds = MappingProxyType({"steps": (1.0, 9.0)})
+    default_label = "1"
+
+    def _listed_params(self):
+        return ((str(s), {"steps": float(s)}) for s in range(1, 10))
+
+    def default_params(self, params):
+        return dict(params)
+
+    def distance(self, context, training):
+        return min(abs(context["steps"] - c["steps"]) for c in training)
+
+
 class _CountdownDomain:
-    name, env_id, observation_dim, action_dim, horizon, family = "Countdown", "-", 2, 1, 6, None
+    name, env_id, observation_dim, action_dim, horizon = "Countdown", "-", 2, 1, 6
+    family = _CountdownFamily()
 
     def make_batched_env(self, contexts, **options):
         return _CountdownBatchedEnv(contexts, **options)
@@ -109,7 +131,9 @@ def test_reset_validation():
         env.reset_to(np.zeros((2, 2)))
     with pytest.raises(ValueError, match="NaN or inf"):
         env.reset_to(np.array([[1.0, np.nan]]))
-    with pytest.raises(ValueError, match="non-negative ints"):
+    with pytest.raises(TypeError, match="seed must be a non-negative integer"):
         env.reset([True])
+    with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 2\*\*63 - 1\]"):
+        env.reset([-1])
     with pytest.raises(TypeError, match="Context objects"):
         _CountdownBatchedEnv(["a"])

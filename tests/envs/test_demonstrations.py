@@ -80,8 +80,11 @@ def test_noise_injected_demonstrations_label_the_expert_action_at_visited_states
     data = build_window_dataset(noisy, 2)
     np.testing.assert_array_equal(data.targets, np.concatenate([ep.expert_actions for ep in noisy]))
     np.testing.assert_array_equal(data.inputs[1, 2:3], noisy[0].actions[0])
-    for bad in (-0.1, True, float("nan"), "0.1"):
-        with pytest.raises(ValueError, match="action_noise must be >= 0"):
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="action_noise must be"):
+            collect_demonstrations(DOMAIN, MASS_65, None, 1, 0, action_noise=bad)
+    for bad in (True, "0.1"):
+        with pytest.raises(TypeError, match="action_noise must be a number"):
             collect_demonstrations(DOMAIN, MASS_65, None, 1, 0, action_noise=bad)
 
 

@@ -1,5 +1,7 @@
 """The Furuta pendulum: physics, env API, single/batched identity, contexts and the expert."""
 
+import itertools
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -57,27 +59,88 @@ def test_listed_contexts_span_over_ten_times_the_inertia():
 @pytest.mark.parametrize(
     ("params", "match"),
     [
-        ({"tip_mass": -0.001}, "tip_mass must be >= 0"),
-        ({"pendulum_mass": 0.0}, "pendulum_mass must be positive"),
-        ({"arm_mass": -1.0}, "arm_mass must be positive"),
+        ({"tip_mass": -0.001}, r"tip_mass must be in \[0, 1\], got -0.001"),
+        ({"pendulum_mass": 0.0}, r"pendulum_mass must be in \[0.005, 0.25\]"),
+        ({"arm_mass": -1.0}, r"arm_mass must be in \[0.04, 1\]"),
         ({"mass": 0.01}, "unknown context parameters"),
-        ({"tip_mass": float("inf")}, "finite"),
+        ({"tip_mass": float("inf")}, "tip_mass must be a finite number"),
+    ],
+)
+def test_bad_context_values_raise_value_error(params, match):
+    with pytest.raises(ValueError, match=match):
+        FAMILY.make_context(**params)
+    with pytest.raises(ValueError, match=match):
+        FAMILY.resolve(params)
+
+
+@pytest.mark.parametrize(
+    ("params", "match"),
+    [
         ({"tip_mass": "big"}, "must be a number"),
         ({"tip_mass": True}, r"Furuta: tip_mass must be a number, got True \(bool\)"),
         ({"tip_mass": False}, r"Furuta: tip_mass must be a number, got False \(bool\)"),
         ({"arm_mass": "0.1"}, r"Furuta: arm_mass must be a number, got '0.1' \(str\)"),
     ],
 )
-def test_bad_contexts_raise_value_error(params, match):
-    with pytest.raises(ValueError, match=match):
+def test_bad_context_types_raise_type_error(params, match):
+    with pytest.raises(TypeError, match=match):
         FAMILY.make_context(**params)
-    with pytest.raises(ValueError, match=match):
-        FAMILY.validate(params)
+    with pytest.raises(TypeError, match=match):
+        FAMILY.resolve(params)
+
+
+def test_bounds_admit_a_continuum_and_refuse_just_outside():
+    """Every parameter at both bounds and between listed tips is a context; just outside is not
+    (a 1e6 kg tip would overflow the integration at the first step)."""
+    for tip in (0.0, 0.015, 0.0425, 0.5, 1.0):
+        assert FAMILY.make_context(tip_mass=tip)["tip_mass"] == tip
+    for name, (low, high) in FAMILY.parameter_bounds.items():
+        assert FAMILY.make_context(**{name: low})[name] == low
+        assert FAMILY.make_context(**{name: high})[name] == high
+        for outside in (low - max(abs(low), 1e-9) * 0.01 - 1e-12, high * 1.01):
+            with pytest.raises(ValueError, match=rf"{name} must be in \["):
+                FAMILY.make_context(**{name: outside})
+    for tip in (1.0001, 1e6):
+        with pytest.raises(ValueError, match=r"tip_mass must be in \[0, 1\]"):
+            gym.make("unsure/Furuta-v1", context={"tip_mass": tip})
+
+
+@pytest.mark.slow
+def test_every_corner_of_the_bounds_integrates_finitely():
+    """All 2,048 corners of the parameter box, each pumped by alternating full-voltage pushes
+    (a different switching period per row), stay finite for 200 steps (2 s): the bounds keep the
+    arm slow enough for the 1 ms RK4 step."""
+    names = sorted(FAMILY.parameter_bounds)
+    corners = [
+        FAMILY.make_context(**dict(zip(names, values, strict=True)))
+        for values in itertools.product(*(FAMILY.parameter_bounds[n] for n in names))
+    ]
+    env = FurutaBatchedEnv(corners, FurutaConfig(horizon=200))
+    env.reset(list(range(len(corners))))
+    period = 5 + np.arange(len(corners)) % 45
+    with np.errstate(all="raise"):
+        for step in range(env.horizon):
+            _, rewards, *_ = env.step(np.where((step // period) % 2 == 0, 1.0, -1.0)[:, None])
+            assert np.isfinite(rewards).all()
+    assert np.isfinite(env.states).all()
+
+
+def test_heaviest_allowed_tip_runs_the_expert_with_finite_rewards():
+    env = gym.make("unsure/Furuta-v1", context={"tip_mass": 1.0}, horizon=50)
+    expert = get_domain("Furuta").make_expert({"tip_mass": 1.0})
+    obs, _ = env.reset(seed=0)
+    for step in range(50):
+        obs, reward, *_ = env.step(expert(obs[None], step=step)[0])
+        assert np.isfinite(reward) and np.isfinite(obs).all()
 
 
 def test_bad_options_raise():
     with pytest.raises(ValueError, match="observation must be one of"):
         FurutaConfig(observation="pixels")
+    with pytest.raises(TypeError, match="observation must be one of"):
+        FurutaConfig(observation=1)
+    with pytest.raises(TypeError, match="horizon must be an integer"):
+        FurutaConfig(horizon=1.0)
     with pytest.raises(TypeError, match="unknown options"):
         get_domain("Furuta", friction=1.0)
     env = FurutaEnv()

@@ -59,36 +59,75 @@ def test_contexts_ids_and_distance():
 @pytest.mark.parametrize(
     ("params", "match"),
     [
-        ({"mass": 0.0}, "positive"),
-        ({"mass": -3.0}, "positive"),
-        ({"mass": float("nan")}, "positive finite"),
+        ({"mass": 0.0}, r"mass must be in \[0.1, 1000\], got 0.0"),
+        ({"mass": -3.0}, r"mass must be in \[0.1, 1000\]"),
+        ({"mass": float("nan")}, "mass must be a finite number"),
         ({"mass": 5.0, "length": 1.0}, "unknown context parameters"),
         ({}, "needs mass"),
-        ({"mass": "heavy"}, "must be a number"),
-        ({"mass": True}, r"SlidingBlock: mass must be a number, got True \(bool\)"),
-        ({"mass": "65"}, r"SlidingBlock: mass must be a number, got '65' \(str\)"),
-        ({"mass": None}, r"SlidingBlock: mass must be a number, got None"),
     ],
 )
-def test_bad_contexts_raise_value_error(params, match):
+def test_bad_context_values_raise_value_error(params, match):
     with pytest.raises(ValueError, match=match):
         FAMILY.make_context(**params)
     with pytest.raises(ValueError, match=match):
-        FAMILY.validate(params)
+        FAMILY.resolve(params)
 
 
-def test_boolean_mass_is_not_mass_one():
-    """Finding: ``make_context(mass=True)`` was accepted as mass 1."""
-    with pytest.raises(ValueError, match="must be a number, got True"):
-        SlidingBlockEnv(context={"mass": True})
+@pytest.mark.parametrize(
+    ("value", "shown"),
+    [
+        ("heavy", r"'heavy' \(str\)"),
+        (True, r"True \(bool\)"),
+        ("65", r"'65' \(str\)"),
+        (None, r"None \(NoneType\)"),
+    ],
+)
+def test_bad_context_types_raise_type_error(value, shown):
+    """A bool is not mass 1 and a string is not parsed: a wrong type is a TypeError."""
+    match = rf"SlidingBlock: mass must be a number, got {shown}"
+    with pytest.raises(TypeError, match=match):
+        FAMILY.make_context(mass=value)
+    with pytest.raises(TypeError, match=match):
+        SlidingBlockEnv(context={"mass": value})
     assert FAMILY.make_context(mass=np.float64(1.0)) == FAMILY.make_context(mass=1)
+
+
+def test_mass_bounds_admit_a_continuum_and_refuse_just_outside():
+    """Masses 0.1 .. 1000 kg are contexts, between the listed ones too; just outside is not."""
+    for mass in (0.1, 0.5, 64.5, 65.25, 999.9, 1000.0):
+        assert FAMILY.make_context(mass=mass)["mass"] == mass
+    for mass in (0.0999, 1000.01, 1e-300, 1e300):
+        with pytest.raises(ValueError, match=r"mass must be in \[0.1, 1000\]"):
+            FAMILY.make_context(mass=mass)
+        with pytest.raises(ValueError, match=r"mass must be in \[0.1, 1000\]"):
+            gym.make("unsure/SlidingBlock-v0", context={"mass": mass})
+
+
+@pytest.mark.parametrize("mass", [0.1, 1000.0])
+@pytest.mark.parametrize("gains", ["infinite_horizon", "finite_horizon"])
+def test_extreme_masses_run_with_finite_rewards(mass, gains):
+    """The expert and the dynamics stay finite at both ends of the bounds, whole episodes."""
+    domain = get_domain("SlidingBlock")
+    context = FAMILY.make_context(mass=mass)
+    expert = domain.make_expert(context, gains=gains)
+    env = domain.make_env(context)
+    obs, _ = env.reset(seed=0)
+    rewards = []
+    for step in range(domain.horizon):
+        obs, reward, *_ = env.step(expert(obs[None], step=step)[0])
+        rewards.append(reward)
+    assert np.isfinite(rewards).all() and np.isfinite(obs).all()
 
 
 def test_bad_options_and_states_raise():
     with pytest.raises(ValueError, match="discretisation must be one of"):
         SlidingBlockConfig(discretisation="euler")
-    with pytest.raises(ValueError, match="horizon must be an int >= 1"):
+    with pytest.raises(ValueError, match="horizon must be an integer >= 1"):
         SlidingBlockConfig(horizon=0)
+    with pytest.raises(TypeError, match="horizon must be an integer >= 1"):
+        SlidingBlockConfig(horizon=True)
+    with pytest.raises(TypeError, match="observe_context must be True or False"):
+        SlidingBlockConfig(observe_context=1)
     with pytest.raises(TypeError, match="unknown options"):
         SlidingBlockDomain(friction=0.1)
     with pytest.raises(ValueError, match="belongs to another domain"):
@@ -172,8 +211,10 @@ def test_batched_env_order_and_truncation():
         env.step(np.zeros((2, 1)))
     with pytest.raises(ValueError, match="one seed per row"):
         env.reset([1])
-    with pytest.raises(ValueError, match="non-negative ints"):
+    with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 2\*\*63 - 1\]"):
         env.reset([1, -2])
+    with pytest.raises(TypeError, match="seed must be a non-negative integer"):
+        env.reset([1, 2.0])
     env.reset([1, 2])
     assert not env.step(np.zeros((2, 1)))[3].any()
     assert env.step(np.zeros((2, 1)))[3].all()
