@@ -32,6 +32,71 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from checks.cli import (
+    CommandParser,
+    exit_quietly_on_interrupt,
+    integer,
+    output_file,
+    refuse_repeats,
+    run_command,
+)
+
+PROG = "python -m benchmarks.bench_mujoco_steps"
+# Upper bounds refuse typos that would run for days or exhaust memory (a 10^9-episode run);
+# they are far above any setting the benchmarks use.
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (light: nothing heavy is imported to build or parse it)."""
+    parser = CommandParser(prog=PROG, description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--domains",
+        nargs="+",
+        choices=("HalfCheetah", "Swimmer"),
+        default=["HalfCheetah", "Swimmer"],
+    )
+    parser.add_argument(
+        "--steps",
+        type=integer(minimum=1, maximum=1_000_000),
+        default=1000,
+        help="control steps per run",
+    )
+    parser.add_argument(
+        "--batch",
+        type=integer(minimum=1, maximum=10_000),
+        default=10,
+        help="rows of the batched variants",
+    )
+    parser.add_argument(
+        "--rounds",
+        type=integer(minimum=1, maximum=1000),
+        default=5,
+        help="rotating rounds (medians over them)",
+    )
+    parser.add_argument(
+        "--out",
+        type=output_file(".json"),
+        default=REPO_ROOT / "benchmarks" / "results" / "mujoco_steps.json",
+    )
+    return parser
+
+
+def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
+    """The checked arguments; a malformed invocation exits with status 2 and one line."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    refuse_repeats(parser, "--domains", args.domains)
+    return args
+
+
+if __name__ == "__main__":
+    # --help and malformed arguments are answered before the imports below (torch alone takes
+    # seconds): `python -X importtime -m benchmarks.bench_mujoco_steps --help`.
+    exit_quietly_on_interrupt(PROG)
+    parse_arguments()
+
+# ruff: noqa: E402  (the imports below come after the early parse above, on purpose)
 import mujoco
 import numpy as np
 import torch
@@ -40,8 +105,6 @@ from mujoco import rollout
 from benchmarks.machine import describe_machine, finish_machine
 from benchmarks.timing import command_line, time_rotating, write_json
 from envs.domains import get_domain
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench_domain(name: str, num_steps: int, batch: int, rounds: int) -> list[dict]:
@@ -142,17 +205,7 @@ def bench_domain(name: str, num_steps: int, batch: int, rounds: int) -> list[dic
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--domains", nargs="+", default=["HalfCheetah", "Swimmer"])
-    parser.add_argument("--steps", type=int, default=1000, help="control steps per run")
-    parser.add_argument("--batch", type=int, default=10, help="rows of the batched variants")
-    parser.add_argument("--rounds", type=int, default=5, help="rotating rounds (medians over them)")
-    parser.add_argument(
-        "--out", default=str(REPO_ROOT / "benchmarks" / "results" / "mujoco_steps.json")
-    )
-    args = parser.parse_args(argv)
-    if args.rounds < 1 or args.steps < 1 or args.batch < 1:
-        parser.error("--rounds, --steps and --batch must be >= 1")
+    args = parse_arguments(argv)
     torch.set_num_threads(1)
     machine = describe_machine()
     started = time.perf_counter()
@@ -191,4 +244,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_command(PROG, main))
