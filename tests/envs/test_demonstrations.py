@@ -2,6 +2,7 @@
 
 import os
 
+import minari  # the "datasets" extra
 import numpy as np
 import pytest
 
@@ -14,6 +15,7 @@ from envs import (
     save_episodes,
     save_episodes_parquet,
 )
+from envs.domains import get_domain
 from envs.furuta import FurutaDomain
 from envs.sliding_block import SlidingBlockDomain, get_thakur2019_grid_initial_states
 
@@ -168,3 +170,39 @@ def test_minari_export_in_a_given_directory(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="every episode must come from"):
         export_minari_dataset(episodes, tmp_path / "x", "a/b-v0", domain=DOMAIN, context=other)
     assert os.environ.get("MINARI_DATASETS_PATH") is None
+
+
+@pytest.mark.parametrize(
+    ("name", "options"),
+    [
+        ("SlidingBlock", {"observe_context": True}),
+        ("Furuta", {"observation": "state"}),
+        ("HalfCheetah", {"physics": "faithful", "time_feature": True}),
+        ("Swimmer", {}),
+    ],
+)
+def test_minari_export_recovers_the_env_on_every_domain(name, options, tmp_path, monkeypatch):
+    """The export builds its env spec through the domain, so every domain's dataset rebuilds the
+    env of its context with the recorded options (datasets in a tmp dir only)."""
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "datasets"))
+    domain = get_domain(name)
+    context = domain.family.contexts()[1]
+    episodes = collect_demonstrations(domain, context, None, 2, 4, horizon=3, **options)
+    dataset_id = f"unsure/{name.lower()}-context1/expert-v0"
+    dataset = export_minari_dataset(
+        episodes,
+        tmp_path / "datasets",
+        dataset_id,
+        domain=domain,
+        context=context.label,  # any form of the resolver
+        env_options={"horizon": 3, **options},
+    )
+    assert dataset.total_episodes == 2 and dataset.total_steps == 6
+    env = dataset.recover_environment()
+    assert env.unwrapped.context == context
+    obs, _ = env.reset(seed=episodes[1].seed)
+    np.testing.assert_array_equal(obs, episodes[1].observations[0])
+    rewards = [env.step(action)[1] for action in episodes[1].actions]
+    np.testing.assert_allclose(rewards, episodes[1].rewards, rtol=1e-12, atol=0)
+    env.close()
+    assert minari.load_dataset(dataset_id).total_steps == 6
