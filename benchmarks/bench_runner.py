@@ -25,6 +25,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from checks.cli import CommandParser, integer, output_file, run_command
+
+PROG = "python -m benchmarks.bench_runner"
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 ENGINES = {
@@ -54,15 +57,34 @@ def time_run(num_seeds: int, engine: dict, root: Path) -> tuple[float, int]:
     return seconds, summary.total
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", type=int, default=100, help="n: the runs have 2n and 4n trials")
-    parser.add_argument("--repeats", type=int, default=3, help="timed pairs of runs per engine")
-    parser.add_argument("--out", type=Path, default=REPO_ROOT / "benchmarks/results/runner.json")
-    args = parser.parse_args(argv)
-    if args.seeds < 1 or args.repeats < 1:
-        parser.error(f"--seeds and --repeats must be >= 1, got {args.seeds}, {args.repeats}")
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (light: the studies and the benchmarks' helpers are imported after)."""
+    parser = CommandParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    # The bounds refuse typos that would run for days; they are far above any setting used.
+    parser.add_argument(
+        "--seeds",
+        type=integer(minimum=1, maximum=100_000),
+        default=100,
+        help="n: the runs have 2n and 4n trials",
+    )
+    parser.add_argument(
+        "--repeats",
+        type=integer(minimum=1, maximum=1000),
+        default=3,
+        help="timed pairs of runs per engine",
+    )
+    parser.add_argument(
+        "--out", type=output_file(".json"), default=REPO_ROOT / "benchmarks/results/runner.json"
+    )
+    return parser
 
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_command(PROG, lambda: _run(args, argv))
+
+
+def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     from benchmarks.machine import describe_machine, finish_machine
     from benchmarks.timing import command_line, write_json
 

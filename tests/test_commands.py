@@ -24,6 +24,7 @@ BENCHMARKS = (
     "bench_mujoco_steps",
     "bench_predictive",
     "bench_rollouts",
+    "bench_runner",
     "bench_training",
 )
 # What each command is run as: ("module", name) for ``python -m``, ("script", path).
@@ -166,6 +167,8 @@ def _malformed(tmp_path: Path) -> list[tuple[str, list[str], str]]:
         (bench + "bench_predictive", ["--rounds", "-3"], "must be an integer in [1,"),
         (bench + "bench_rollouts", ["--baseline-rev", "no-such-rev"], "is not a commit"),
         (bench + "bench_rollouts", ["--output", "r.csv"], "must end in .json"),
+        (bench + "bench_runner", ["--seeds", "0"], "--seeds: must be an integer in [1,"),
+        (bench + "bench_runner", ["--out", bad_out], "is not a directory"),
         (bench + "bench_training", ["--full-fit", "gp"], "--full-fit: invalid choice: 'gp'"),
         (bench + "bench_training", ["--full-fit", "bbb", "--full-fit", "bbb"], "more than once"),
         (bench + "bench_training", ["--min-run-time", "inf"], "finite number"),
