@@ -111,8 +111,8 @@ def fit_deep_ensemble(
     else:
         rows = torch.arange(n).expand(k, n)
     batch = min(config.batch_size, n)
-    # The fused kernel updates all stacked tensors in one call: a third of the per-step cost of
-    # the default loop on CPU for networks this small.
+    # The fused kernel updates all stacked tensors in one call instead of a loop over them,
+    # whose per-tensor overhead dominates a step of networks this small on CPU.
     optimizer = torch.optim.Adam(
         network.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay, fused=True
     )

@@ -175,10 +175,11 @@ class _GaussianLogDensity(torch.autograd.Function):
 
     Why not plain autograd: torch's Cholesky backward pushes the gradient through two `n x n`
     triangular solves and several `n x n` temporaries, while the log-density gradient needs only
-    ``K^-1 = cholesky_inverse(L)``: ``d/dK = 0.5 (alpha alpha^T - K^-1)``, ``d/dr = -alpha``. At
-    1,000 points and 6 outputs this halves a marginal-likelihood step (benchmarks/bench_gp.py).
-    The Cholesky itself is linear_operator's ``psd_safe_cholesky`` (same jitter-on-failure rule
-    and logging as GPyTorch's own path).
+    ``K^-1 = cholesky_inverse(L)``: ``d/dK = 0.5 (alpha alpha^T - K^-1)``, ``d/dr = -alpha``
+    (``python -m benchmarks.bench_gp`` times a marginal-likelihood step with it; the same step
+    through GPyTorch's ``ExactMarginalLogLikelihood`` is the comparison). The Cholesky itself is
+    linear_operator's ``psd_safe_cholesky`` (same jitter-on-failure rule and logging as GPyTorch's
+    own path).
     """
 
     @staticmethod

@@ -109,9 +109,9 @@ class SVIConfig:
     """How the loss is computed: ``"fused"`` (:class:`FusedELBOLoss`, plain torch ops) or
     ``"pyro"`` (Pyro's ``Trace_ELBO`` / ``TraceMeanField_ELBO``). Both compute the same
     estimator from the same random draws, so a seed gives the same fit up to float rounding
-    either way. Measured here (``benchmarks/results/training.json``): fused fits take about 3.4x
-    the steps per second for BBB 43-90-30-10-6 on minibatches of 256, and 1.6x for thakur2019,
-    whose 25 members x 1000 rows per step are mostly matmul work."""
+    either way. The fused loss runs more steps per second, most where Python overhead dominates
+    (the BBB's small minibatches) and least where matmuls do (thakur2019's 25 members x 1000
+    rows per step): ``python -m benchmarks.bench_training`` measures both paths."""
     warm_start: bool = False
     """Continue from the policy's current posterior (or point estimate) instead of
     re-initialising it; the policy must already be fitted. The normalisers are still refitted
@@ -139,7 +139,8 @@ class SVIConfig:
 
     @classmethod
     def thakur2019(cls, *, num_epochs: int = 10001, **overrides: Any) -> SVIConfig:
-        """The original code's training (``original-code-facts.md`` section 3).
+        """The original code's training (``BBBNNRegression.py`` and ``MuJoCo/proposed_mechanism.py``
+        of the original repository; ``models.thakur2019`` gives its address).
 
         Adam with learning rate 1e-3 (TF defaults), 20 minibatches per epoch of ``floor(N/20)``
         rows with the remainder dropped, reshuffled every epoch, one weight draw per member and
@@ -443,7 +444,8 @@ class FusedELBOLoss:
             h = _affine(h, values[2 * i], values[2 * i + 1])
             if i < num_layers - 1:
                 # In place on the fresh affine output (its backward needs only its inputs): one
-                # large allocation less per layer, ~10-20 % of a thakur2019 step (25 x 1000 x 90).
+                # large allocation less per layer, which matters at thakur2019's 25 x 1000 x 90
+                # (``python -m benchmarks.bench_training --baseline-rev REV`` measures a change).
                 h = self._activation_(h)
                 if expand_particles and i == 0:
                     # A point guide's particles share the weights: compute the first layer once,
@@ -568,8 +570,8 @@ def fit_svi(
         torch.set_grad_enabled(True)
         params = [p for p in policy.parameters() if p.requires_grad]
         # The fused (single-kernel) Adam: the same update as the foreach one up to rounding, and
-        # about 3x cheaper for these ~17 small tensors (0.5 against 1.6 ms per step for the
-        # 43-90-30-10-6 BBB, measured here; benchmarks/bench_training.py).
+        # one kernel instead of a loop over these ~17 small tensors, where the per-tensor
+        # overhead dominates (``python -m benchmarks.bench_training`` times the steps).
         optimizer = torch.optim.Adam(params, lr=config.learning_rate, fused=True)
         scheduler = None
         if config.final_learning_rate is not None:
@@ -583,8 +585,9 @@ def fit_svi(
         start = time.perf_counter()
         for _ in range(config.num_epochs):
             if batch_size < num_data:
-                # One gather per epoch (index_select: ~3x faster than z[order] here); each
-                # minibatch is then a contiguous slice.
+                # One gather per epoch (index_select: cheaper than z[order]; compare them as STMT
+                # in python -m timeit -s "import torch; z = torch.randn(20000, 43); o =
+                # torch.randperm(20000)" "STMT"); each minibatch is then a contiguous slice.
                 order = torch.randperm(num_data)
                 z_epoch, t_epoch = z.index_select(0, order), t.index_select(0, order)
             else:

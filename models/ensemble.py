@@ -3,8 +3,8 @@
 Not in the paper; the strongest practical baseline for predictive uncertainty. Each member is an
 MLP whose head gives a mean and a variance per action dim (``softplus`` plus a floor). The `K`
 members are stored as stacked weights (`K x in x out` per layer) and evaluated with
-``torch.baddbmm``, so the whole ensemble is one batched computation: K = 5..25 costs about one
-network's Python overhead, in training (each member on its own minibatch) and in prediction.
+``torch.baddbmm``, so the whole ensemble is one batched computation with one network's Python
+overhead, whatever `K`, in training (each member on its own minibatch) and in prediction.
 
 The predictive distribution is the uniform mixture of the members' Gaussians, in action units:
 

@@ -1,9 +1,11 @@
 """Per-feature standardisation kept inside a policy, so callers pass raw windows.
 
-The statistics follow the original code (`Housekeeping.get_mean_and_deviation`): the mean and the
-population standard deviation of the whole training set, per feature. A feature with zero spread
-(for example a zero-padded slot that is always 0, or a constant fully-observed mass) gets divisor
-1 if its mean is 0 and ``|mean|`` otherwise, so it maps to 0 instead of dividing by zero.
+The statistics follow the original code's ``Housekeeping.get_mean_and_deviation`` (in
+https://github.com/sanjaythakur/Uncertainty-aware-Imitation-Learning-on-Multiple-Tasks-using-Bayesian-Neural-Networks):
+the mean and the population standard deviation of the whole training set, per feature. A feature
+with zero spread (for example a zero-padded slot that is always 0, or a constant fully-observed
+mass) gets divisor 1 if its mean is 0 and ``|mean|`` otherwise, so it maps to 0 instead of dividing
+by zero.
 """
 
 from __future__ import annotations

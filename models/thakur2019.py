@@ -1,15 +1,18 @@
 """The ``thakur2019`` preset: what the original code (Thakur et al. 2019) really trained.
 
-Facts (``original-code-facts.md`` section 3, ``BBBNNRegression.py``): the "BBB" is an ensemble of
-25 separately parameterised mean-field variational networks, each drawing **one** weight sample
-per forward pass (not 25 draws of one posterior); hidden layers 90-30-10 with ReLU; prior
-``N(0, 0.4^2)`` (a two-component mixture with identical components); all means initialised to 0
-and ``rho ~ TruncatedNormal(-3, 1/sqrt(fan_in))`` for weights, ``TruncatedNormal(-3, 1)`` for
-biases, cut at two standard deviations (``sigma = softplus(rho) ~ 0.049``); a Gaussian likelihood
-with fixed std 10 in normalised units, summed over batch, outputs and members and weighted by
-``1e16``, so the KL term is numerically irrelevant (in effect each member minimises its own
-squared error under weight noise). Training details (Adam 1e-3, 20 minibatches of ``floor(N/20)``
-per epoch, the lowest-training-minibatch-MSE snapshot) are ``inference.svi.SVIConfig.thakur2019``.
+Facts from the original repository's ``BBBNNRegression.py`` (hyperparameters in
+``MuJoCo/proposed_mechanism.py``),
+https://github.com/sanjaythakur/Uncertainty-aware-Imitation-Learning-on-Multiple-Tasks-using-Bayesian-Neural-Networks:
+the "BBB" is an ensemble of 25 separately parameterised mean-field variational networks, each
+drawing **one** weight sample per forward pass (not 25 draws of one posterior); hidden layers
+90-30-10 with ReLU; prior ``N(0, 0.4^2)`` (a two-component mixture with identical components); all
+means initialised to 0 and ``rho ~ TruncatedNormal(-3, 1/sqrt(fan_in))`` for weights,
+``TruncatedNormal(-3, 1)`` for biases, cut at two standard deviations (``sigma = softplus(rho) ~
+0.049``); a Gaussian likelihood with fixed std 10 in normalised units, summed over batch, outputs
+and members and weighted by ``1e16``, so the KL term is numerically irrelevant (in effect each
+member minimises its own squared error under weight noise). Training details (Adam 1e-3, 20
+minibatches of ``floor(N/20)`` per epoch, the lowest-training-minibatch-MSE snapshot) are
+``inference.svi.SVIConfig.thakur2019``.
 
 How it is implemented here: a Pyro :class:`~models.bnn.BayesianMLP` under a ``members`` plate (so
 each member has its own prior draw and its own guide parameters, and the likelihood sums over

@@ -65,8 +65,9 @@ def as_tensor_2d(
     # every entry is finite (NaN or inf anywhere makes the sum NaN or inf). A non-finite sum
     # (which finite values can also give, by overflowing) falls back to the exact elementwise
     # check, and only when that fails are the given values inspected, to tell NaN/inf apart from
-    # values that overflow in the cast (a finite float64 beyond float32's range). At 1 x 43 on one
-    # core ``x.sum().item()`` took 4.7 us against 16.8 us for ``torch.isfinite(x).all()``:
+    # values that overflow in the cast (a finite float64 beyond float32's range). The sum is the
+    # cheaper of the two at a control step's 1 x 43; compare ``x.sum().item()`` with
+    # ``torch.isfinite(x).all()`` as STMT in
     # python -m timeit -s "import torch; torch.set_num_threads(1); x = torch.randn(1, 43)" "STMT"
     tensor = source if source.dtype == dtype else source.to(dtype)
     if not math.isfinite(tensor.sum().item()) and not torch.isfinite(tensor).all():

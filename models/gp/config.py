@@ -34,7 +34,8 @@ class GPStructureConfig:
     """Initial ARD lengthscale(s) in standardised input units: one value for every input dim, or
     one per input dim. ``None`` uses ``sqrt(D)`` (the dimension-scaled rule of Hvarfner et al.
     2024): with z-scored inputs, squared distances grow like ``D``, so this keeps a typical pair
-    of training points at a correlation of about ``exp(-1)``. The original code started at 0.01,
+    of training points at a correlation of about ``exp(-1)``. The original code
+    (``Generate_GP_Controller.py``, see ``models.gp.base``) started at 0.01,
     which makes the kernel matrix nearly diagonal (white noise) and L-BFGS stall."""
 
     initial_outputscale: float = 1.0

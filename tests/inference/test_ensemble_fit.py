@@ -74,7 +74,7 @@ def test_divergent_training_stops_with_a_clear_error():
         ({"learning_rate": float("nan")}, ValueError, "learning_rate must be a finite number"),
     ],
 )
-def test_fit_config_validation(kwargs, error, message):
+def test_fit_config_refuses_wrong_types_and_values(kwargs, error, message):
     with pytest.raises(error, match=message):
         DeepEnsembleFitConfig(**kwargs)
 

@@ -46,7 +46,7 @@ def test_restarts_keep_the_best_and_are_seeded():
 
 
 def test_adam_fit_improves_the_marginal_likelihood_from_a_poor_start():
-    """A near-white-noise start (the original code's lengthscale 0.01 was worse still)."""
+    """A near-white-noise start (the original code's lengthscale 0.01 is worse still)."""
     x, y = make_sine_data(80)
     config = ExactGPConfig(kernel="matern32", initial_lengthscale=0.05)
     policy = ExactGPPolicy(input_dim=1, action_dim=1, config=config)
@@ -168,7 +168,7 @@ def test_a_subset_initialisation_starts_at_training_points():
         (SparseGPFitConfig, {"inducing_init": 0}, TypeError, "inducing_init"),
     ],
 )
-def test_fit_config_validation(cls, kwargs, error, message):
+def test_fit_config_refuses_wrong_types_and_values(cls, kwargs, error, message):
     with pytest.raises(error, match=message):
         cls(**kwargs)
 

@@ -52,7 +52,7 @@ def normalised_data(policy, num_rows: int = 40):
         ({"loss": 1}, TypeError, "loss must be one of"),
     ],
 )
-def test_config_validation(kwargs, error, message):
+def test_config_refuses_wrong_types_and_values(kwargs, error, message):
     with pytest.raises(error, match=message):
         SVIConfig(**kwargs)
 

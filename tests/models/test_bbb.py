@@ -361,12 +361,12 @@ def test_paper_config_is_the_paper_intended_bbb():
         ({"activation": 3}, TypeError, "activation"),
     ],
 )
-def test_config_validation(kwargs, error, message):
+def test_config_refuses_wrong_types_and_values(kwargs, error, message):
     with pytest.raises(error, match=message):
         BBBConfig(**kwargs)
 
 
-def test_constructor_validation():
+def test_constructor_refuses_bad_dims_dtype_config_and_positional_fields():
     with pytest.raises(ValueError, match="input_dim"):
         BBBPolicy(input_dim=0, action_dim=1)
     with pytest.raises(ValueError, match="dtype"):

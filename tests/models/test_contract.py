@@ -14,9 +14,9 @@ from inference.fit import LossMonitor, NonFiniteLossError, fit
 from models import Controller, PredictiveDistribution, PredictivePolicy
 from models.io import load_policy, save_policy
 from models.policy import NotFittedError, Policy
+from tests.models.conftest import ACTION_DIM, INPUT_DIM
 from tests.models.policy_factories import POLICY_FACTORIES, make_training_data
 
-INPUT_DIM, ACTION_DIM = 3, 2
 FAMILIES = sorted(POLICY_FACTORIES)
 
 
@@ -26,27 +26,14 @@ def test_every_family_has_a_factory():
     ), FAMILIES
 
 
-_cache: dict[tuple[str, torch.dtype], PredictivePolicy] = {}
-
-
-def fitted(name: str, dtype: torch.dtype = torch.float64) -> PredictivePolicy:
-    """Factories are cheap but not free: fit each (family, dtype) once per worker."""
-    key = (name, dtype)
-    if key not in _cache:
-        _cache[key] = POLICY_FACTORIES[name].fitted(
-            input_dim=INPUT_DIM, action_dim=ACTION_DIM, dtype=dtype, seed=0
-        )
-    return _cache[key]
-
-
 def query(n: int, dtype=torch.float64) -> torch.Tensor:
     g = torch.Generator().manual_seed(n)
     return (10.0 + 4.0 * torch.rand(n, INPUT_DIM, generator=g) - 2.0).to(dtype)
 
 
 @pytest.mark.parametrize("name", FAMILIES)
-def test_satisfies_the_protocols(name):
-    policy = fitted(name)
+def test_every_family_satisfies_the_protocols(name, fitted_policy):
+    policy = fitted_policy(name)
     assert isinstance(policy, PredictivePolicy)
     assert policy.input_dim == INPUT_DIM and policy.action_dim == ACTION_DIM
     assert isinstance(policy.controller(num_samples=4, seed=0), Controller)
@@ -56,8 +43,10 @@ def test_satisfies_the_protocols(name):
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("num_rows", [1, 7])
 @pytest.mark.parametrize("num_samples", [1, 16])
-def test_shapes_dtypes_and_ordering(name, dtype, num_rows, num_samples):
-    policy = fitted(name, dtype)
+def test_predict_returns_the_contracts_shapes_and_dtypes(
+    name, dtype, num_rows, num_samples, fitted_policy
+):
+    policy = fitted_policy(name, dtype)
     pd = policy.predict(query(num_rows, dtype), num_samples=num_samples, seed=1)
     assert isinstance(pd, PredictiveDistribution)
     assert pd.mean.shape == pd.std.shape == (num_rows, ACTION_DIM)
@@ -74,8 +63,8 @@ def test_shapes_dtypes_and_ordering(name, dtype, num_rows, num_samples):
 
 
 @pytest.mark.parametrize("name", FAMILIES)
-def test_accepts_numpy_inputs(name):
-    policy = fitted(name)
+def test_predict_accepts_numpy_inputs(name, fitted_policy):
+    policy = fitted_policy(name)
     x = query(5)
     a = policy.predict(x, num_samples=8, seed=3)
     b = policy.predict(x.numpy(), num_samples=8, seed=3)
@@ -83,8 +72,8 @@ def test_accepts_numpy_inputs(name):
 
 
 @pytest.mark.parametrize("name", FAMILIES)
-def test_same_seed_same_samples_and_global_rng_untouched(name):
-    policy = fitted(name)
+def test_same_seed_same_samples_and_global_rng_untouched(name, fitted_policy):
+    policy = fitted_policy(name)
     x = query(7)
     torch.manual_seed(123)
     before = torch.random.get_rng_state()
@@ -100,8 +89,8 @@ def test_same_seed_same_samples_and_global_rng_untouched(name):
 @pytest.mark.parametrize("name", FAMILIES)
 @pytest.mark.parametrize("training", [True, False])
 @pytest.mark.parametrize("grad", [True, False])
-def test_predict_leaves_modes_as_found(name, training, grad):
-    policy = fitted(name)
+def test_predict_leaves_modes_as_found(name, training, grad, fitted_policy):
+    policy = fitted_policy(name)
     modules = [m for m in vars(policy).values() if isinstance(m, nn.Module)]
     if isinstance(policy, nn.Module):
         modules.append(policy)
@@ -119,8 +108,8 @@ def test_predict_leaves_modes_as_found(name, training, grad):
 
 @pytest.mark.parametrize("name", FAMILIES)
 @pytest.mark.parametrize("batch", [1, 5])
-def test_controller_is_frozen_and_batched(name, batch):
-    policy = fitted(name)
+def test_controller_is_frozen_and_batched(name, batch, fitted_policy):
+    policy = fitted_policy(name)
     controller = policy.controller(num_samples=16, seed=2)
     assert controller.num_samples == 16
     x = query(batch)
@@ -137,8 +126,8 @@ def test_controller_is_frozen_and_batched(name, batch):
 
 
 @pytest.mark.parametrize("name", FAMILIES)
-def test_save_load_predicts_exactly_the_same(name, tmp_path):
-    policy = fitted(name)
+def test_a_loaded_policy_predicts_bit_identically(name, tmp_path, fitted_policy):
+    policy = fitted_policy(name)
     x = query(7)
     path = save_policy(policy, tmp_path / name)
     loaded = load_policy(path)
@@ -153,7 +142,7 @@ def test_save_load_predicts_exactly_the_same(name, tmp_path):
 
 
 @pytest.mark.parametrize("name", FAMILIES)
-def test_one_fitted_flag_one_not_fitted_error_and_one_saved_layout(name, tmp_path):
+def test_one_fitted_flag_one_not_fitted_error_and_one_saved_layout(name, tmp_path, fitted_policy):
     """Every family is a models.policy.Policy: not fitted until a fit records itself, the same
     error before that, and the same saved layout (format version 2) with the fit record."""
     factory = POLICY_FACTORIES[name]
@@ -164,13 +153,13 @@ def test_one_fitted_flag_one_not_fitted_error_and_one_saved_layout(name, tmp_pat
         policy.predict(query(2), num_samples=2)
     with pytest.raises(NotFittedError, match=message):
         policy.controller(num_samples=2, seed=0)
-    fitted_policy = fitted(name)
-    assert fitted_policy.is_fitted and fitted_policy.fit_record["method"]
-    meta = json.loads((save_policy(fitted_policy, tmp_path / name) / "policy.json").read_text())
+    trained = fitted_policy(name)
+    assert trained.is_fitted and trained.fit_record["method"]
+    meta = json.loads((save_policy(trained, tmp_path / name) / "policy.json").read_text())
     assert meta["format_version"] == 2
     layout = {"input_dim", "action_dim", "dtype", "model", "fit_record", *policy.saved_sizes}
     assert set(meta["config"]) == layout
-    assert meta["config"]["fit_record"] == json.loads(json.dumps(fitted_policy.fit_record))
+    assert meta["config"]["fit_record"] == json.loads(json.dumps(trained.fit_record))
     assert load_policy(tmp_path / name).fit_record == meta["config"]["fit_record"]
 
 
@@ -193,8 +182,8 @@ def test_a_fit_that_stops_leaves_the_policy_unfitted(name, monkeypatch):
     assert not policy.is_fitted and policy.fit_record == {}
 
 
-def test_a_policy_saved_in_format_version_1_is_refused_naming_the_version(tmp_path):
-    path = save_policy(fitted("bbb"), tmp_path / "bbb")
+def test_a_policy_saved_in_format_version_1_is_refused_naming_the_version(tmp_path, fitted_policy):
+    path = save_policy(fitted_policy("bbb"), tmp_path / "bbb")
     meta = json.loads((path / "policy.json").read_text())
     meta["format_version"] = 1
     (path / "policy.json").write_text(json.dumps(meta))
@@ -212,8 +201,8 @@ def test_a_policy_saved_in_format_version_1_is_refused_naming_the_version(tmp_pa
         (torch.zeros(0, INPUT_DIM), "empty"),
     ],
 )
-def test_bad_prediction_inputs_raise_value_error(name, inputs, message):
-    policy = fitted(name)
+def test_bad_prediction_inputs_raise_value_error(name, inputs, message, fitted_policy):
+    policy = fitted_policy(name)
     with pytest.raises(ValueError, match=message):
         policy.predict(inputs.double(), num_samples=4)
     with pytest.raises(ValueError, match=message):
@@ -224,8 +213,8 @@ def test_bad_prediction_inputs_raise_value_error(name, inputs, message):
 @pytest.mark.parametrize(
     ("num_samples", "error"), [(0, ValueError), (-1, ValueError), (2.5, TypeError)]
 )
-def test_num_samples_below_one_or_not_an_int_raises(name, num_samples, error):
-    policy = fitted(name)
+def test_num_samples_below_one_or_not_an_int_raises(name, num_samples, error, fitted_policy):
+    policy = fitted_policy(name)
     with pytest.raises(error, match="num_samples"):
         policy.predict(query(2), num_samples=num_samples)
     with pytest.raises(error, match="num_samples"):
@@ -263,11 +252,11 @@ def _seed_error(seed) -> type[Exception]:
 
 @pytest.mark.parametrize("name", FAMILIES)
 @pytest.mark.parametrize("seed", BAD_SEEDS, ids=repr)
-def test_bad_seeds_are_refused_by_predict_controller_and_fit(name, seed):
-    """Finding: ``predict(seed=1.5)`` and ``seed=True`` silently ran seed 1, ``seed=-1`` was
-    accepted, and a fit with a negative seed failed inside NumPy (or ran). Every entry point
-    refuses a seed that is not a non-negative integer, naming the owner and the value."""
-    policy = fitted(name)
+def test_bad_seeds_are_refused_by_predict_controller_and_fit(name, seed, fitted_policy):
+    """Every entry point refuses a seed that is not a non-negative integer, naming the owner
+    and the value: ``1.5`` or ``True`` would otherwise run seed 1, and a negative seed would
+    fail inside NumPy or torch, if at all."""
+    policy = fitted_policy(name)
     owner = type(policy).__name__
     value = re.escape(repr(seed))
     with pytest.raises(_seed_error(seed), match=rf"{owner}\.predict: seed.*{value}"):
@@ -282,9 +271,9 @@ def test_bad_seeds_are_refused_by_predict_controller_and_fit(name, seed):
 
 
 @pytest.mark.parametrize("name", FAMILIES)
-def test_controller_refuses_no_seed_and_numpy_seeds_equal_python_ones(name):
+def test_controller_refuses_no_seed_and_numpy_seeds_equal_python_ones(name, fitted_policy):
     """The protocol's controller takes ``seed: int``: ``None`` would give unreproducible draws."""
-    policy = fitted(name)
+    policy = fitted_policy(name)
     with pytest.raises(TypeError, match=r"controller.*seed.*None"):
         policy.controller(num_samples=4, seed=None)
     x = query(3)

@@ -190,12 +190,12 @@ def test_bootstrap_changes_the_members_and_is_seeded():
         ({"standardize_targets": 0}, TypeError, "standardize_targets must be True or False"),
     ],
 )
-def test_config_validation(kwargs, error, message):
+def test_config_refuses_wrong_types_and_values(kwargs, error, message):
     with pytest.raises(error, match=message):
         DeepEnsembleConfig(**kwargs)
 
 
-def test_unfitted_policy_and_wrong_config_type_raise():
+def test_an_unfitted_policy_and_a_wrong_config_type_are_refused():
     policy = DeepEnsemblePolicy(input_dim=2, action_dim=1)
     with pytest.raises(ValueError, match="not fitted"):
         policy.predict(torch.zeros(1, 2), num_samples=1)

@@ -304,12 +304,12 @@ def test_sparse_gp_save_load_and_inducing_points(tmp_path):
         ({"max_cg_iterations": 10.0}, TypeError, "max_cg_iterations must be an integer"),
     ],
 )
-def test_exact_gp_config_validation(kwargs, error, message):
+def test_exact_gp_config_refuses_wrong_types_and_values(kwargs, error, message):
     with pytest.raises(error, match=message):
         ExactGPConfig(**kwargs)
 
 
-def test_sparse_gp_config_validation_and_policy_errors():
+def test_sparse_gp_config_and_the_gp_constructors_refuse_bad_arguments():
     with pytest.raises(ValueError, match="num_inducing"):
         SparseGPConfig(num_inducing=0)
     with pytest.raises(ValueError, match="variational_distribution"):

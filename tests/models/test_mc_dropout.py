@@ -121,6 +121,6 @@ def test_batched_masks_match_the_models_own_dropout(sine_dropout):
         ({"learn_noise": None}, TypeError, "learn_noise must be True or False"),
     ],
 )
-def test_config_validation(kwargs, error, message):
+def test_config_refuses_wrong_types_and_values(kwargs, error, message):
     with pytest.raises(error, match=message):
         MCDropoutConfig(**kwargs)

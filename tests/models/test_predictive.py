@@ -66,8 +66,8 @@ def test_log_prob_rejects_wrong_action_width():
 
 @pytest.mark.parametrize("shape", [(5, 3), (1, 3), (4, 3, 1), (2, 4, 3), (), (4,), (3, 4)], ids=str)
 def test_log_prob_accepts_only_n_by_a_or_a_and_names_the_shapes(shape):
-    """Finding: only the action width was checked, so a wrong N gave a broadcasting
-    RuntimeError and a 0-d input an IndexError."""
+    """Any other shape is a ValueError naming both shapes (not a broadcasting RuntimeError for
+    a wrong N, nor an IndexError for a 0-d input)."""
     expected = rf"actions must be N x A = \(4, 3\) or A = \(3,\), got {re.escape(str(shape))}"
     with pytest.raises(ValueError, match=expected):
         make().log_prob(torch.zeros(shape, dtype=torch.float64))
@@ -144,8 +144,8 @@ STD = torch.ones(2, 3)
     ],
 )
 def test_every_field_is_validated_on_construction(kwargs, error, message):
-    """Finding: samples and epistemic_std were not checked to be tensors nor their dtypes, and
-    std was not checked to be non-negative and finite."""
+    """Every field is checked: that it is a tensor, its dtype, and for the stds that they are
+    non-negative and finite."""
     with pytest.raises(error, match=message):
         PredictiveDistribution(**kwargs)
 

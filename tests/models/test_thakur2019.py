@@ -1,5 +1,6 @@
 """The thakur2019 preset: the original code's 25 one-draw variational members, checked piece by
-piece against original-code-facts.md section 3."""
+piece against the original's ``BBBNNRegression.py`` (the repository is cited in
+``models.thakur2019``)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from tests.models.policy_factories import make_sine_data
 F64 = torch.float64
 
 
-def test_preset_structure_and_initialisation():
+def test_preset_has_the_originals_structure_and_initialisation():
     policy = Thakur2019Policy(input_dim=43, action_dim=6, dtype=F64)  # HalfCheetah, window 2
     c = policy.config
     assert (c.num_members, c.hidden_sizes, c.activation) == (25, (90, 30, 10), "relu")
@@ -49,7 +50,7 @@ def test_preset_structure_and_initialisation():
     rho = torch.cat([p.detach().flatten() for p in g.weight_rho])
     assert abs(float(rho.mean()) + 3.0) < 0.01
     assert abs(float(F.softplus(torch.tensor(-3.0))) - 0.0486) < 1e-4  # sigma ~ 0.049
-    # num_params per member as in the facts (7066 for 43 -> 90 -> 30 -> 10 -> 6).
+    # num_params per member as the original prints it (7066 for 43 -> 90 -> 30 -> 10 -> 6).
     per_member = sum(p[0].numel() for p in (*g.weight_loc, *g.bias_loc))
     assert per_member == 7066
 
@@ -194,7 +195,7 @@ def test_predictive_is_the_population_spread_of_the_members_without_noise(
         ({"init_loc": None}, TypeError, "init_loc"),
     ],
 )
-def test_config_validation(kwargs, error, message):
+def test_config_refuses_wrong_types_and_values(kwargs, error, message):
     with pytest.raises(error, match=message):
         Thakur2019Config(**kwargs)
 
