@@ -12,66 +12,34 @@ Exit status: 0 done; 1 some trials failed (named in the last line); 2 a usage er
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
 
+from checks.cli import (
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    CommandParser,
+    integer,
+    number,
+    output_directory,
+    output_file,
+    seed,
+)
 from studies.registry import STUDIES, get_study, list_studies
 
 PROG = "python -m studies"
-MAX_SEED = 2**63 - 1
-EXIT_USAGE = 2
-EXIT_INTERRUPTED = 130
 
 
 class _UsageError(Exception):
     """A user mistake found after parsing (exit 2, one line)."""
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (its default prints the usage block first)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer seed, got {text!r}") from None
-    if not 0 <= value <= MAX_SEED:
-        raise argparse.ArgumentTypeError(f"a seed must be in [0, 2**63 - 1], got {text!r}")
-    return value
-
-
-def _minutes(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of minutes, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number of minutes, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     names = list_studies()
-    parser = _Parser(prog=PROG, description=__doc__.split("\n\n")[0])
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = CommandParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=CommandParser)
 
     commands.add_parser("list", help="list the studies")
 
@@ -93,27 +61,33 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a field (dotted key, TOML value: --set train.contexts=[65]); repeatable",
     )
-    run.add_argument("--seed", type=_seed, help="the run seed (same as --set seed=N)")
+    run.add_argument("--seed", type=seed, help="the run seed (same as --set seed=N)")
     run.add_argument(
-        "--out", type=Path, metavar="DIR", help="run directory (default: reports/runs/...)"
+        "--out",
+        type=output_directory,
+        metavar="DIR",
+        help="run directory (default: reports/runs/...)",
     )
     engine = run.add_mutually_exclusive_group()
     engine.add_argument(
-        "--workers", type=_positive_int, default=1, help="local worker processes (1: this process)"
+        "--workers",
+        type=integer(minimum=1),
+        default=1,
+        help="local worker processes (1: this process)",
     )
     engine.add_argument(
         "--cluster", metavar="ADDR", help="Dask: local:N (a new LocalCluster) or tcp://HOST:PORT"
     )
     run.add_argument(
         "--max-minutes",
-        type=_minutes,
+        type=number(positive=True),
         metavar="M",
         help="submit no new trials after M minutes (trials in flight finish); rerun to resume",
     )
     cache = run.add_mutually_exclusive_group()
     cache.add_argument(
         "--cache-dir",
-        type=Path,
+        type=output_directory,
         metavar="DIR",
         help="content cache (default: $UNSURE_CACHE_DIR or reports/cache)",
     )
@@ -156,22 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="the directory that holds the run directories (default: reports/runs)",
     )
     index.add_argument(
-        "--out", type=Path, metavar="FILE", help="the page (default: index.html beside DIR)"
+        "--out",
+        type=output_file(".html"),
+        metavar="FILE",
+        help="the page (default: index.html beside DIR)",
     )
     return parser
-
-
-def _check_writable_dir(option: str, path: Path) -> None:
-    """``path`` must be a directory or creatable as one (its nearest existing parent writable)."""
-    if path.exists() and not path.is_dir():
-        raise _UsageError(f"{option} {path} exists and is not a directory")
-    parent = path
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise _UsageError(f"{option} {path}: {parent} is not a directory")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise _UsageError(f"{option} {path}: {parent} is not writable")
 
 
 def _command_list() -> int:
@@ -214,9 +178,6 @@ def _command_run(args: argparse.Namespace) -> int:
             parse_cluster(args.cluster)
         except ValueError as err:
             raise _UsageError(str(err)) from None
-    for option, path in (("--out", args.out), ("--cache-dir", args.cache_dir)):
-        if path is not None:
-            _check_writable_dir(option, path)
     try:
         file_values = load_toml(args.config) if args.config is not None else None
         sets = [parse_set(text) for text in args.set]
