@@ -16,6 +16,10 @@ STUDIES: dict[str, tuple[str, str]] = {
         "studies.toy",
         "runner self-test: Monte Carlo ball volumes and a budget-matched Halton baseline",
     ),
+    "uncertainty_reward": (
+        "studies.uncertainty_reward",
+        "does uncertainty predict reward? sigma_d against r_d, failure detection, calibration",
+    ),
 }
 """``{name: (module, one-line description)}``; the module defines ``STUDY``."""
 
