@@ -14,7 +14,7 @@ evaluation contexts with seeded, batched episodes (the paper's r_d and sigma_d):
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import fields, is_dataclass, replace
 from typing import Any
 
@@ -41,24 +41,22 @@ __all__ = ["run_learner"]
 
 
 def _check_contexts(owner: str, name: str, contexts: Any, domain: Domain) -> list[Context]:
-    """A non-empty list of the domain's :class:`Context` objects, or a clear error naming it."""
-    if isinstance(contexts, str | bytes | Context) or not isinstance(contexts, Iterable):
+    """A non-empty list of the domain's contexts, each given in any form the domain's resolver
+    accepts (a Context, an index, a label, a parameter mapping), or a clear error naming it."""
+    if isinstance(contexts, str | bytes | Context | Mapping) or not isinstance(contexts, Iterable):
         raise TypeError(
-            f"{owner}: {name} must be a sequence of Context objects, got {type(contexts).__name__}"
+            f"{owner}: {name} must be a sequence of contexts, got {type(contexts).__name__}"
         )
     contexts = list(contexts)
     if not contexts:
         raise ValueError(f"{owner}: {name} is empty")
-    for i, c in enumerate(contexts):
-        if not isinstance(c, Context):
-            raise TypeError(
-                f"{owner}: {name} must hold Context objects (e.g. domain.family.make_context(...) "
-                f"or domain.family.contexts()); item {i} is {c!r} ({type(c).__name__})"
-            )
-    foreign = [c.id for c in contexts if c.domain != domain.family.domain]
-    if foreign:
-        raise ValueError(f"{owner}: contexts {foreign} do not belong to domain {domain.name}")
-    return contexts
+    resolved = []
+    for i, context in enumerate(contexts):
+        try:
+            resolved.append(domain.family.resolve(context))
+        except (TypeError, ValueError) as err:
+            raise type(err)(f"{owner}: {name} item {i}: {err}") from None
+    return resolved
 
 
 def run_learner(

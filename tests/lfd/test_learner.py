@@ -275,7 +275,7 @@ def _run_without_evaluations(**kwargs):
         pytest.param(
             lambda: _run_without_evaluations(sequence=[get_domain("Furuta").family.contexts()[0]]),
             ValueError,
-            "do not belong to domain",
+            "run_learner: sequence item 0: .*belongs to another domain",
             id="sequence-foreign",
         ),
         pytest.param(
@@ -285,21 +285,21 @@ def _run_without_evaluations(**kwargs):
             id="schedule-positions-beyond-sequence",
         ),
         pytest.param(
-            lambda: _run_without_evaluations(sequence=["60", "65"]),
-            TypeError,
-            "run_learner: sequence must hold Context objects",
-            id="sequence-of-strings",
+            lambda: _run_without_evaluations(sequence=["60", "heavy"]),
+            ValueError,
+            "run_learner: sequence item 1: .*heavy",
+            id="sequence-unknown-label",
         ),
         pytest.param(
             lambda: _run_without_evaluations(sequence="60"),
             TypeError,
-            "run_learner: sequence must be a sequence of Context objects",
+            "run_learner: sequence must be a sequence of contexts",
             id="sequence-string",
         ),
         pytest.param(
             lambda: _run_without_evaluations(eval_contexts=[SEQUENCE[0], 5.0]),
             TypeError,
-            "run_learner: eval_contexts must hold Context objects",
+            "run_learner: eval_contexts item 1: .*context must be",
             id="eval_contexts-of-numbers",
         ),
         pytest.param(
@@ -313,7 +313,7 @@ def _run_without_evaluations(**kwargs):
                 eval_contexts=[get_domain("Furuta").family.contexts()[0]]
             ),
             ValueError,
-            "do not belong to domain",
+            "run_learner: eval_contexts item 0: .*belongs to another domain",
             id="eval_contexts-foreign",
         ),
         pytest.param(
@@ -329,3 +329,13 @@ def test_bad_run_arguments_are_refused_naming_the_field(make, error, message):
     ``run_learner`` and the argument, before any demonstration is collected."""
     with pytest.raises(error, match=message):
         make()
+
+
+def test_contexts_may_be_given_in_any_form_the_domain_resolves():
+    from lfd.learner import _check_contexts
+
+    domain = get_domain("SlidingBlock")
+    mass = domain.family.make_context
+    resolved = _check_contexts("run_learner", "sequence", ["60", {"mass": 65.0}, 4], domain)
+    assert resolved == [mass(mass=60.0), mass(mass=65.0), mass(mass=5.0)]
+    assert [c.label for c in resolved] == ["60", "65", "5"]
