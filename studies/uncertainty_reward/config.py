@@ -453,6 +453,10 @@ PROFILES: dict[str, dict] = {
             "bnn_epochs": 20,
             "ensemble_steps": 100,
             "exact_gp_steps": 5,
+            # The set's 1,440 windows take the sparse-GP path of the exact_gp family.
+            "exact_gp_max_points": 1000,
+            "sparse_gp_inducing": 32,
+            "sparse_gp_steps": 30,
         },
         "furuta": {
             "families": ["bbb"],

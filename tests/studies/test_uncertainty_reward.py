@@ -68,6 +68,14 @@ def test_the_smoke_profile_writes_every_table_one_row_per_key(smoke):
     episodes = run.tables["episodes"]
     trials = trial_keys(SMOKE, {})
     assert len(run.tables["fits"]) == len(trials)
+    # The exact GP gives way to the sparse GP where the data outgrow it, and says so.
+    models = run.tables["fits"].set_index(["family", "setting"])["model"]
+    assert models[("exact_gp", "single")] == "exact_gp"
+    assert models[("exact_gp", "set")] == "sparse_gp"
+    assert (
+        episodes.loc[episodes["family"] == "exact_gp"].groupby("setting")["model"].first()
+        == pd.Series({"set": "sparse_gp", "single": "exact_gp"})
+    ).all()
     for key in trials:
         section = SMOKE.section(key["domain"])
         domain = make_domain(key["domain"], section)
