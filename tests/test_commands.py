@@ -206,16 +206,41 @@ def _wait_for_line(stream, marker: str) -> None:
     pytest.fail(f"the command ended before printing {marker!r}")
 
 
+# Gives the command its own Ctrl-C handler: a test runner started in the background (``nohup``,
+# ``&`` in a non-interactive shell) ignores SIGINT, children inherit that, and a Python that starts
+# with SIGINT ignored never raises KeyboardInterrupt. Reset, then exec: a default disposition
+# survives exec (a preexec_fn would do the same but is unsafe in a threaded test worker).
+_WITH_DEFAULT_SIGINT = (
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+    "os.execv(sys.argv[1], sys.argv[1:])"
+)
+
+
+def _interrupt(command: list[str], marker: str) -> tuple[int, str]:
+    """Start ``command``, send SIGINT once ``marker`` is on its stderr; its status and the rest
+    of its stderr. A child that outlives the signal by two minutes is killed and fails the test
+    (instead of running its whole workload)."""
+    launcher = [sys.executable, "-c", _WITH_DEFAULT_SIGINT]
+    process = subprocess.Popen([*launcher, *command], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for_line(process.stderr, marker)
+        process.send_signal(signal.SIGINT)
+        _, rest = process.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{command[0]} did not stop within 2 minutes of SIGINT")
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    return process.returncode, rest
+
+
 @pytest.mark.slow
 def test_ctrl_c_during_the_work_exits_130_with_one_line(tmp_path):
     """SIGINT once the quickstart has started fitting (it says so on stderr)."""
     command = [*argv_of("python -m studies.quickstart"), "--families", "exact GP"]
-    with subprocess.Popen(command, cwd=ROOT, stderr=subprocess.PIPE, text=True) as process:
-        _wait_for_line(process.stderr, "Sliding block: fitting")
-        process.send_signal(signal.SIGINT)
-        rest = process.stderr.read()
-        process.wait(timeout=120)
-    assert process.returncode == 130
+    status, rest = _interrupt(command, "Sliding block: fitting")
+    assert status == 130
     assert rest == "python -m studies.quickstart: interrupted\n"
 
 
@@ -229,11 +254,9 @@ def test_ctrl_c_during_the_heavy_imports_exits_130_with_one_line(command, tmp_pa
     argv = [*python, "-m", target] if kind == "module" else [*python, target]
     extra = ["--output", str(tmp_path / "gp.json")] if "bench_gp" in command else []
     extra = extra or ["--work-dir", str(tmp_path / "work"), "--out-dir", str(tmp_path / "out")]
-    with subprocess.Popen([*argv, *extra], cwd=ROOT, stderr=subprocess.PIPE, text=True) as process:
-        _wait_for_line(process.stderr, " torch.")
-        process.send_signal(signal.SIGINT)
-        rest = [line for line in process.stderr if not line.startswith("import time:")]
-        process.wait(timeout=120)
-    assert process.returncode == 130
-    assert rest == [f"{command}: interrupted\n"]
+    status, rest = _interrupt([*argv, *extra], " torch.")
+    assert status == 130
+    assert [line for line in rest.splitlines() if not line.startswith("import time:")] == [
+        f"{command}: interrupted"
+    ]
     assert not (tmp_path / "gp.json").exists() and not (tmp_path / "out").exists()
