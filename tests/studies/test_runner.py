@@ -322,6 +322,10 @@ def test_help_and_list_answer_without_importing_the_studies():
     assert "toy" in result.stdout
     for argv in (["--help"], ["run", "--help"]):
         assert cli(*argv, timeout=60).returncode == 0
+    # The package installs the same commands as the console script ``unsure``.
+    script = Path(sys.executable).parent / "unsure"
+    listed = subprocess.run([str(script), "list"], capture_output=True, text=True, timeout=60)
+    assert listed.returncode == 0 and listed.stdout == result.stdout
 
 
 def test_load_run_refuses_what_is_not_a_readable_run(smoke_run, tmp_path):
