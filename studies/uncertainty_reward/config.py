@@ -272,7 +272,9 @@ class SlidingBlockSettings(DomainSettings):
 class FurutaSettings(DomainSettings):
     """The Furuta pendulum: trained on the 35 g tip (the middle of the listed 0..100 g) or on
     the 10 g and 70 g tips, evaluated on the listed tips and on 0..100 g in 5 g steps; DART
-    demonstrations (behaviour cloning from clean ones never swings up); failure is no swing-up;
+    demonstrations (behaviour cloning from clean ones does not swing up: README, "Furuta
+    pendulum", ``python -m benchmarks.bench_furuta_transfer --train 2 --action-noise 0``);
+    failure is no swing-up;
     the detector of the lfd Furuta proof of concept (c = 2, m = 10, t_start = 150 of 400)."""
 
     families: tuple[str, ...] = ("bbb", "deep_ensemble")
