@@ -14,6 +14,7 @@ import json
 import multiprocessing
 import os
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Iterable
@@ -186,8 +187,17 @@ class SerialEngine(Engine):
         return future
 
 
-def _init_worker() -> None:
+def _exit_with_parent(parent: int, interval_s: float = 0.5) -> None:
+    """End this worker when the process that started it is gone: a runner killed by SIGKILL
+    cannot shut its pool down, and its workers would wait on the task queue for ever."""
+    while os.getppid() == parent:
+        time.sleep(interval_s)
+    os._exit(1)
+
+
+def _init_worker(parent: int) -> None:
     limit_threads()
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
 
 
 class ProcessEngine(Engine):
@@ -201,6 +211,7 @@ class ProcessEngine(Engine):
             max_workers=workers,
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_init_worker,
+            initargs=(os.getpid(),),
         )
 
     def submit(self, task: TrialTask) -> cf.Future:

@@ -411,3 +411,31 @@ def test_a_running_dask_scheduler_takes_the_trials_and_gives_the_serial_tables(s
         for process in (worker, scheduler):
             process.terminate()
             process.wait(timeout=30)
+
+
+@pytest.mark.slow
+def test_local_workers_end_when_the_runner_is_killed(tmp_path):
+    import psutil
+
+    out = tmp_path / "orphans"
+    args = [sys.executable, "-m", "studies", "run", "toy", "--profile", "smoke", "--no-cache"]
+    args += ["--out", str(out), "--set", "sleep_s=5.0", "--workers", "2", "--no-progress"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    runner = subprocess.Popen(args, cwd=ROOT, env=env, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        workers = []
+        while len(workers) < 2 and time.monotonic() < deadline:
+            workers = [
+                p for p in psutil.Process(runner.pid).children(recursive=True)
+                if "spawn_main" in " ".join(p.cmdline())
+            ]  # fmt: skip
+            time.sleep(0.2)
+        assert len(workers) == 2, "the pool's two workers did not start"
+        runner.send_signal(signal.SIGKILL)
+        runner.wait(timeout=30)
+        _, alive = psutil.wait_procs(workers, timeout=20)
+        assert not alive, f"workers outlived the killed runner: {[p.pid for p in alive]}"
+    finally:
+        if runner.poll() is None:
+            runner.kill()
