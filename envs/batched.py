@@ -25,6 +25,7 @@ from gymnasium.utils import seeding
 
 from checks import check_seed
 from envs.contexts import Context
+from envs.rendering import RENDER_MODES, check_render_mode
 from envs.specs import ContextSpecMixin
 
 __all__ = ["LockstepBatchedEnv", "SingleRowEnv", "check_seeds"]
@@ -202,10 +203,34 @@ class SingleRowEnv(ContextSpecMixin, gym.Env):
     ``reset(seed=...)`` seeds ``self.np_random`` as every Gymnasium env does and draws the initial
     state from it with the batched env's own sampler; ``options={"initial_state": s}`` starts from
     an explicit state.
+
+    Rendering: ``render_mode="rgb_array"`` (the only mode, checked by :meth:`_set_render_mode`)
+    makes ``render()`` return an ``H x W x 3`` uint8 picture of the current state, drawn by the
+    subclass's :meth:`_render_frame`. Nothing is drawn or kept per step, so stepping costs the same
+    with or without a render mode.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 1}
     _batch: LockstepBatchedEnv
+
+    def _set_render_mode(self, render_mode: str | None, render_fps: float) -> None:
+        """Validate and record ``render_mode``; ``render_fps`` is the playback rate of a frame
+        per step (kept on the instance, since it may follow the env's options)."""
+        self.render_mode = check_render_mode(type(self).__name__, render_mode)
+        self.metadata = {**type(self).metadata, "render_fps": render_fps}
+
+    def _render_frame(self, state: np.ndarray) -> np.ndarray:
+        """The ``H x W x 3`` uint8 picture of the full state `S` (subclasses draw)."""
+        raise NotImplementedError(f"{type(self).__name__} does not draw frames")
+
+    def render(self) -> np.ndarray | None:
+        """The current state as an ``H x W x 3`` uint8 frame, or ``None`` without a render mode
+        (as Gymnasium's envs); ``ResetNeeded`` before the first reset."""
+        if self.render_mode is None:
+            return None
+        if self._batch._states is None:
+            raise ResetNeeded(f"{type(self).__name__}: call reset() before render()")
+        return self._render_frame(self._batch._states[0])
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

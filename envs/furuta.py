@@ -128,6 +128,7 @@ from envs.lqr import (
     discretise_zero_order_hold,
     solve_infinite_horizon_lqr,
 )
+from envs.rendering import Canvas
 
 __all__ = [
     "FurutaBatchedEnv",
@@ -545,10 +546,9 @@ class FurutaEnv(SingleRowEnv):
         render_mode: str | None = None,
         **options: Any,
     ) -> None:
-        if render_mode is not None:
-            raise ValueError(f"FurutaEnv: no render modes, got render_mode={render_mode!r}")
-        self.render_mode = None
         self.config = replace_config(FurutaConfig(), options, "FurutaEnv")
+        # One frame per control step, played in real time.
+        self._set_render_mode(render_mode, render_fps=1.0 / self.config.dt)
         self.context = FurutaContextFamily().resolve(context)
         self._batch = FurutaBatchedEnv([self.context], self.config)
         speed = float(_velocity_bound(self._batch.dynamics, self.config)[0])
@@ -562,6 +562,45 @@ class FurutaEnv(SingleRowEnv):
             low, high = np.append(low, 0.0), np.append(high, max(1.0, 2.0 * tip))
         self.observation_space = gym.spaces.Box(low=low, high=high, dtype=np.float64)
         self.action_space = gym.spaces.Box(low=-1.0, high=1.0, shape=(1,), dtype=np.float64)
+
+    def _render_frame(self, state: np.ndarray) -> np.ndarray:
+        """Two views side by side: from above (the arm swings about the motor axis) and along the
+        arm from its tip (the pendulum swings about the arm, upright is up; the grey line marks
+        upright). The pendulum is blue, the arm black, the tip weight a red disc whose size grows
+        with its mass; lengths are to the context's scale."""
+        height, width = _FRAME_SIZE
+        canvas = Canvas(height, width, _WHITE)
+        theta, alpha = float(state[0]), float(state[1])
+        arm, pendulum = self.context["arm_length"], self.context["pendulum_length"]
+        tip_radius = 3.0 + 6.0 * min(self.context["tip_mass"] / 0.1, 1.0)
+        panel = width / 2.0
+        canvas.rectangle(panel - 1, 0, panel + 1, height, _LIGHT_GREY)
+        # Above: x right, y up on the page; the pendulum's horizontal part lies along the arm's
+        # direction of positive motion.
+        centre = np.array([panel / 2.0, height / 2.0])
+        scale = 0.42 * min(panel, height) / (arm + pendulum)
+        radial = np.array([math.cos(theta), -math.sin(theta)])
+        tangent = np.array([-math.sin(theta), -math.cos(theta)])
+        pivot = centre + scale * arm * radial
+        tip = pivot + scale * pendulum * math.sin(alpha) * tangent
+        canvas.disc(tuple(centre), 10.0, _GREY)
+        canvas.segment(tuple(centre), tuple(pivot), 6.0, _BLACK)
+        canvas.segment(tuple(pivot), tuple(tip), 4.0, _BLUE)
+        canvas.disc(tuple(tip), tip_radius, _RED)
+        # Along the arm: the pivot in the middle, the pendulum at angle alpha from upright.
+        pivot = np.array([1.5 * panel, height / 2.0])
+        scale = 0.42 * min(panel, height) / pendulum
+        canvas.segment(tuple(pivot), (pivot[0], pivot[1] - scale * pendulum), 1.0, _LIGHT_GREY)
+        tip = pivot + scale * pendulum * np.array([math.sin(alpha), -math.cos(alpha)])
+        canvas.segment(tuple(pivot), tuple(tip), 4.0, _BLUE)
+        canvas.disc(tuple(tip), tip_radius, _RED)
+        canvas.disc(tuple(pivot), 6.0, _BLACK)
+        return canvas.frame
+
+
+_FRAME_SIZE = (240, 480)
+_WHITE, _LIGHT_GREY, _GREY = (255, 255, 255), (200, 200, 200), (120, 120, 120)
+_BLACK, _BLUE, _RED = (20, 20, 20), (50, 100, 200), (200, 60, 50)
 
 
 # -- expert -------------------------------------------------------------------------------------

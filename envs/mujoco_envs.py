@@ -2,10 +2,18 @@
 
 Registered as ``unsure/HalfCheetah-v5`` and ``unsure/Swimmer-v5`` (1000-step TimeLimit, as the
 stock envs and the original code). The context families are in :mod:`envs.mujoco_families`.
+
+Rendering is the stock envs' (Gymnasium's ``MujocoRenderer``). For the offscreen modes
+(``"rgb_array"``, ``"depth_array"``, ``"rgbd_tuple"``) on a machine without a display, an env
+built with one of them picks a headless OpenGL backend when ``MUJOCO_GL`` is unset: EGL where
+``libEGL`` is found, else OSMesa (:func:`select_headless_gl`); a ``MUJOCO_GL`` already set wins.
 """
 
 from __future__ import annotations
 
+import ctypes.util
+import logging
+import os
 from types import MappingProxyType
 from typing import Any, ClassVar
 
@@ -29,8 +37,48 @@ __all__ = [
     "HalfCheetahContextEnv",
     "MujocoContextEnv",
     "SwimmerContextEnv",
+    "find_headless_gl",
     "register_mujoco_envs",
+    "select_headless_gl",
 ]
+
+_LOG = logging.getLogger(__name__)
+_OFFSCREEN_MODES = ("rgb_array", "depth_array", "rgbd_tuple")
+# MuJoCo's Python bindings load these libraries for MUJOCO_GL=egl and MUJOCO_GL=osmesa.
+_HEADLESS_LIBRARIES = (("egl", "EGL"), ("osmesa", "OSMesa"))
+
+
+def find_headless_gl() -> str | None:
+    """``"egl"`` or ``"osmesa"``, whichever library is found first, or ``None`` if neither is.
+
+    Looked up by name rather than by opening a context: PyOpenGL binds to one platform on first
+    import, so a failed EGL trial would leave OSMesa unusable in the same process.
+    """
+    for backend, library in _HEADLESS_LIBRARIES:
+        if ctypes.util.find_library(library) is not None:
+            return backend
+    return None
+
+
+def select_headless_gl() -> str:
+    """Set ``MUJOCO_GL`` to a headless backend unless it is set; returns the backend in use.
+
+    ``RuntimeError`` if it is unset and neither EGL nor OSMesa is installed.
+    """
+    backend = os.environ.get("MUJOCO_GL")
+    if backend:
+        return backend
+    backend = find_headless_gl()
+    if backend is None:
+        raise RuntimeError(
+            "MuJoCo offscreen rendering needs a headless OpenGL: neither libEGL nor libOSMesa was "
+            "found (on Debian: apt-get install libegl1, or libosmesa6), or set MUJOCO_GL"
+        )
+    if backend != "egl":
+        _LOG.info("libEGL not found; MuJoCo renders with MUJOCO_GL=%s (software, slower)", backend)
+    os.environ["MUJOCO_GL"] = backend
+    return backend
+
 
 # The original PPO code appended t * 1e-3 to every observation (0 at reset).
 TIME_FEATURE_SCALE = 1e-3
@@ -65,6 +113,14 @@ class MujocoContextEnv(ContextSpecMixin):
         self.physics = check_physics(physics)
         self.time_feature = time_feature
         self._num_steps = 0
+        render_mode = kwargs.get("render_mode")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"{type(self).__name__}: unknown render_mode {render_mode!r}; supported: None or "
+                + ", ".join(repr(mode) for mode in self.metadata["render_modes"])
+            )
+        if render_mode in _OFFSCREEN_MODES:
+            select_headless_gl()
         super().__init__(**kwargs)
         if time_feature:
             size = self.observation_space.shape[0] + 1

@@ -73,6 +73,7 @@ from envs.lqr import (
     solve_finite_horizon_lqr,
     solve_infinite_horizon_lqr,
 )
+from envs.rendering import Canvas
 
 __all__ = [
     "SlidingBlockBatchedEnv",
@@ -331,10 +332,9 @@ class SlidingBlockEnv(SingleRowEnv):
         render_mode: str | None = None,
         **options: Any,
     ) -> None:
-        if render_mode is not None:
-            raise ValueError(f"SlidingBlockEnv: no render modes, got render_mode={render_mode!r}")
-        self.render_mode = None
         self.config = replace_config(SlidingBlockConfig(), options, "SlidingBlockEnv")
+        # A step is a time unit, not a second: play a 20-step episode in a few seconds.
+        self._set_render_mode(render_mode, render_fps=5)
         self.context = SlidingBlockContextFamily().resolve(context)
         self._batch = SlidingBlockBatchedEnv([self.context], self.config)
         mass = self.context["mass"]
@@ -344,6 +344,46 @@ class SlidingBlockEnv(SingleRowEnv):
             low, high = np.append(low, 0.0), np.append(high, 2.0 * mass)
         self.observation_space = gym.spaces.Box(low=low, high=high, dtype=np.float64)
         self.action_space = gym.spaces.Box(low=-1.0, high=1.0, shape=(1,), dtype=np.float64)
+
+    def _render_frame(self, state: np.ndarray) -> np.ndarray:
+        """The block on its rail, seen from the side, with the target ``x = 0``.
+
+        The view spans twice the start box either side of the target, so every start and the
+        approach to the target are in view; a block beyond it is drawn at the edge in red. The
+        block's side grows with the cube root of its mass (a block of the same density), and an
+        orange bar from its top shows the velocity.
+        """
+        height, width = _FRAME_SIZE
+        canvas = Canvas(height, width, _WHITE)
+        half_span = 2.0 * float(self.config.initial_state_bound)
+        scale = (width - 40) / (2.0 * half_span)  # pixels per position unit
+
+        def to_px(x: float) -> float:
+            return width / 2.0 + x * scale
+
+        rail_y = 0.7 * height
+        canvas.rectangle(10, rail_y, width - 10, rail_y + 4, _GREY)
+        for tick in range(-int(half_span), int(half_span) + 1):
+            canvas.rectangle(to_px(tick) - 0.5, rail_y + 4, to_px(tick) + 1.5, rail_y + 9, _GREY)
+        target = to_px(0.0)
+        canvas.rectangle(target - 1.5, 0.15 * height, target + 1.5, rail_y, _GREEN)
+        canvas.rectangle(target + 1.5, 0.15 * height, target + 18, 0.15 * height + 10, _GREEN)
+        x, v = float(state[0]), float(state[1])
+        side = float(np.clip(24.0 * (self.context["mass"] / 65.0) ** (1 / 3), 8.0, 0.45 * height))
+        in_view = abs(x) <= half_span
+        centre = to_px(float(np.clip(x, -half_span, half_span)))
+        canvas.rectangle(
+            centre - side / 2, rail_y - side, centre + side / 2, rail_y, _BLUE if in_view else _RED
+        )
+        bar = float(np.clip(v * scale, -width / 2, width / 2))
+        top = rail_y - side - 6
+        canvas.segment((centre, top), (centre + bar, top), 4.0, _ORANGE)
+        return canvas.frame
+
+
+_FRAME_SIZE = (160, 480)
+_WHITE, _GREY, _GREEN = (255, 255, 255), (90, 90, 90), (40, 160, 60)
+_BLUE, _RED, _ORANGE = (50, 100, 200), (200, 60, 50), (230, 140, 20)
 
 
 # -- expert -------------------------------------------------------------------------------------
