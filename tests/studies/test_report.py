@@ -25,6 +25,7 @@ from studies.reports import write_index, write_report
 from studies.reports.model import format_value
 from studies.reports.stats import bootstrap_mean_ci
 from studies.runner import EXIT_FAILED, run_study
+from studies.uncertainty_reward.config import DOMAIN_SECTIONS
 
 TOY = get_study("toy")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -59,6 +60,29 @@ def failed_run(runs_dir) -> Path:
     summary = run_toy(out, fail_seeds=[1])
     assert summary.exit_code == EXIT_FAILED and summary.report is not None
     return out
+
+
+UNCERTAINTY_REWARD = get_study("uncertainty_reward")
+
+
+@pytest.fixture(scope="module")
+def ur_run(tmp_path_factory) -> Path:
+    """One smoke run of the uncertainty-versus-reward study; the runner writes its report."""
+    root = tmp_path_factory.mktemp("uncertainty_reward")
+    config = resolve_config(
+        UNCERTAINTY_REWARD.config_class, profile=UNCERTAINTY_REWARD.profiles["smoke"]
+    )
+    summary = run_study(
+        UNCERTAINTY_REWARD,
+        config,
+        profile="smoke",
+        out=root / "run",
+        cache_dir=root / "cache",
+        progress=False,
+    )
+    assert summary.complete and not summary.failed, summary.line()
+    assert summary.report == root / "run" / "report" / "index.html"
+    return root / "run"
 
 
 class _Links(HTMLParser):
@@ -110,7 +134,7 @@ def _external(value: str) -> bool:
     return value.strip().lower().startswith(("http://", "https://", "//", "ftp://"))
 
 
-@pytest.mark.parametrize("which", ["smoke_run", "failed_run"])
+@pytest.mark.parametrize("which", ["smoke_run", "failed_run", "ur_run"])
 def test_the_page_is_self_contained_and_its_local_links_resolve(which, request):
     run_dir = request.getfixturevalue(which)
     page = run_dir / "report" / "index.html"
@@ -352,7 +376,7 @@ def _screenshot_colours(png: bytes) -> tuple[int, float]:
     return len(counts), 1.0 - counts.max() / counts.sum()
 
 
-@pytest.mark.parametrize("which", ["smoke_run", "failed_run", "index"])
+@pytest.mark.parametrize("which", ["smoke_run", "failed_run", "ur_run", "index"])
 def test_the_page_opens_in_headless_chromium(which, browser, request, smoke_run, failed_run):
     if which == "index":
         page = write_index(smoke_run.parent, smoke_run.parent.parent / "browser" / "index.html")
@@ -374,3 +398,86 @@ def test_the_page_opens_in_headless_chromium(which, browser, request, smoke_run,
     assert all(done and width > 0 and height > 0 for done, width, height in images), images
     colours, share = _screenshot_colours(browser.get_screenshot_as_png())
     assert colours > 200 and share > 0.05, (colours, share)
+
+
+# -- the uncertainty-versus-reward study's sections ----------------------------------------------
+
+
+def test_the_uncertainty_reward_report_has_its_sections_and_figures(ur_run):
+    text = page_text(ur_run / "report" / "index.html")
+    assert "Uncertainty against reward" in text and "Calibration" in text
+    # What was asked and how, from the manifest's config.
+    for words in ("SlidingBlock: families bbb, exact_gp, deep_ensemble", "failure: no_swing_up"):
+        assert words in text
+    figures = ur_run / "report" / "figures"
+    for stem in (
+        "uncertainty-against-reward-sigma-vs-reward-slidingblock",
+        "uncertainty-against-reward-sigma-vs-reward-furuta",
+        "uncertainty-against-reward-roc-slidingblock",
+        "calibration-reliability",
+        "calibration-pit",
+        "calibration-nll-crps",
+        "calibration-sharpness-vs-error",
+    ):
+        assert (figures / f"{stem}.png").read_bytes().startswith(PNG_MAGIC), stem
+        assert ET.parse(figures / f"{stem}.svg").getroot().tag.endswith("svg"), stem
+
+
+def test_the_uncertainty_reward_headline_equals_the_tables(ur_run):
+    from studies.reports.sections import study_headline
+    from studies.store import load_run
+
+    run = load_run(ur_run)
+    statistics = study_headline(run)
+    assert len(statistics) == 3
+    correlation, detection = run.tables["correlation"], run.tables["detection"]
+    cell = (
+        (correlation["domain"] == "SlidingBlock")
+        & (correlation["family"] == "bbb")
+        & (correlation["setting"] == "single")
+    )
+    for statistic, target in zip(statistics[:2], ("reward", "regret_reward"), strict=True):
+        row = correlation[cell & (correlation["target"] == target)].iloc[0]
+        assert (statistic.value, statistic.low, statistic.high) == (
+            row["spearman"],
+            row["spearman_low"],
+            row["spearman_high"],
+        )
+    rows = detection[
+        (detection["domain"] == "SlidingBlock")
+        & (detection["family"] == "bbb")
+        & (detection["setting"] == "single")
+        & (detection["failure_rule"] == run.manifest["config"]["sliding_block"]["failure"])
+    ]
+    sigma = rows[rows["score"] == "sigma_d"].iloc[0]
+    distance = rows[rows["score"] == "distance"].iloc[0]
+    assert (statistics[2].value, statistics[2].low, statistics[2].high) == (
+        sigma["roc_auc"],
+        sigma["roc_auc_low"],
+        sigma["roc_auc_high"],
+    )
+    assert f"{distance['roc_auc']:.2f}" in statistics[2].detail
+    # The page shows the same numbers, and the index page lists them.
+    text = page_text(ur_run / "report" / "index.html")
+    for statistic in statistics:
+        assert statistic.label in text
+        assert f"{format_value(statistic.value)} [{format_value(statistic.low)}," in text
+
+
+def test_the_uncertainty_reward_prose_counts_the_cells_from_the_tables(ur_run):
+    from studies.store import load_run
+
+    run = load_run(ur_run)
+    reward = run.tables["correlation"]
+    reward = reward[reward["target"] == "reward"].dropna(subset=["spearman_low"])
+    below = int((reward["spearman_high"] < 0).sum())
+    text = page_text(ur_run / "report" / "index.html")
+    assert f"lies below 0 in {below} of {len(reward)} domain x family x setting cells" in text
+    detection = run.tables["detection"]
+    rules = {d: run.manifest["config"][s]["failure"] for d, s in DOMAIN_SECTIONS.items()}
+    detection = detection[detection["failure_rule"] == detection["domain"].map(rules)]
+    wide = detection.pivot_table(
+        index=["domain", "family", "setting"], columns="score", values="roc_auc"
+    ).dropna(subset=["sigma_d", "distance"])
+    better = int((wide["distance"] > wide["sigma_d"]).sum())
+    assert f"better than sigma_d (a higher ROC-AUC) in {better} of {len(wide)} cells" in text
