@@ -159,6 +159,12 @@ class Engine:
     name = "engine"
     workers = 1
 
+    @property
+    def max_in_flight(self) -> int:
+        """Tasks the runner keeps submitted at once: one queued behind each running one, so that
+        no worker waits while the runner stores a result (the serial engine runs on submit)."""
+        return 1 if isinstance(self, SerialEngine) else 2 * self.workers
+
     def submit(self, task: TrialTask) -> Any:
         raise NotImplementedError
 

@@ -290,7 +290,7 @@ class _Sitting:
         in_flight: dict[Any, TrialTask] = {}
         queue = list(tasks)
         while queue or in_flight:
-            while queue and len(in_flight) < self.engine.workers:
+            while queue and len(in_flight) < self.engine.max_in_flight:
                 if self.deadline is not None and time.monotonic() >= self.deadline:
                     self.stopped_early = True
                     self.pending += len(queue)
