@@ -16,8 +16,13 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt -e ".[test,notebooks,experts,datasets,distributed]"
 	touch $(STAMP)
 
+# The main job: the uncertainty-versus-reward study's default profile (sliding block and Furuta,
+# every family the profile names, three seeds) on two worker processes, ending in its HTML
+# report; rerunning it resumes the run and only rewrites the report. The quickstart is an example
+# now: $(PY) -m studies.quickstart.
+RUN_DIR ?= reports/runs/uncertainty_reward-default
 run: setup
-	OMP_NUM_THREADS=1 $(PY) -m studies.quickstart
+	OMP_NUM_THREADS=1 $(PY) -m studies run uncertainty_reward --profile default --workers 2 --out $(RUN_DIR)
 
 test: setup
 	$(VENV)/bin/ruff check .

@@ -213,8 +213,22 @@ def _command_run(args: argparse.Namespace) -> int:
         raise _UsageError(str(err)) from None
     if summary.report is not None:
         print(f"report: {summary.report}")
+        for line in _headline_lines(summary.path):
+            print(f"  {line}")
     print(summary.line(), file=sys.stderr if summary.exit_code else sys.stdout)
     return summary.exit_code
+
+
+def _headline_lines(run_dir: Path) -> list[str]:
+    """The study's headline numbers as ``label: value [low, high]`` lines (none if unreadable:
+    the report is written and named, and a summary line must not fail the run)."""
+    try:
+        from studies.reports.sections import study_headline
+        from studies.store import load_run
+
+        return [f"{s.label}: {s.text}" for s in study_headline(load_run(run_dir))]
+    except Exception as err:  # the run is stored and its report written; say why, go on
+        return [f"(no headline numbers: {type(err).__name__}: {err})"]
 
 
 def _command_schemas(name: str | None) -> int:

@@ -94,16 +94,16 @@ def test_a_bad_run_file_is_refused_in_one_line(tmp_path, capsys, content, messag
     assert err.count("\n") == 1 and message in err and str(path) in err, err
 
 
-# -- the README's main-job figures --------------------------------------------------------------
+# -- the README's quickstart figures ------------------------------------------------------------
 ROOT = Path(__file__).resolve().parents[2]
 RUN_FILES = sorted((ROOT / "reports" / "quickstart").glob("seed-*.json"))
 
 
 def readme_main_job_block() -> str:
-    """The tables the README prints under ``$ make run``."""
+    """The tables the README prints under ``$ python -m studies.quickstart``."""
     text = (ROOT / "README.md").read_text()
-    match = re.search(r"```text\n\$ make run\n(.*?)```", text, flags=re.S)
-    assert match, "the README shows a run of the main job"
+    match = re.search(r"```text\n\$ python -m studies\.quickstart\n(.*?)```", text, flags=re.S)
+    assert match, "the README shows a run of the quickstart example"
     return match.group(1).rstrip("\n")
 
 
@@ -132,7 +132,7 @@ def _ratios(path: Path) -> pd.DataFrame:
 
 @pytest.mark.parametrize("path", RUN_FILES, ids=[p.stem for p in RUN_FILES])
 def test_the_readme_conclusions_hold_in_every_committed_seed(path):
-    """Each statement of the README's list under the main-job table, against one seed's run."""
+    """Each statement of the README's list under the quickstart table, against one seed's run."""
     r = _ratios(path)
     sigma, cost = r["sigma_ratio_to_training"], r["cost"]
     # Mass 5: every policy fails badly and its uncertainty is above the training level.

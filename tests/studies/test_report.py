@@ -221,6 +221,8 @@ def test_a_run_under_reports_runs_rewrites_the_index(tmp_path, monkeypatch, caps
     (run_dir,) = (p for p in (tmp_path / "reports" / "runs").iterdir() if p.is_dir())
     out = capsys.readouterr().out
     assert f"report: {Path('reports', 'runs', run_dir.name, 'report', 'index.html')}" in out
+    # The study's headline numbers follow the report's path, one indented line each.
+    assert "\n  mean |error|, adaptive Monte Carlo: " in out
     index = tmp_path / "reports" / "index.html"
     assert f"runs/{run_dir.name}/report/index.html" in [
         a["href"] for t, a in parse(index).tags if t == "a"
@@ -387,7 +389,13 @@ def test_the_page_opens_in_headless_chromium(which, browser, request, smoke_run,
         assert expected_images >= 1
     browser.get_log("browser")  # drop what an earlier page logged
     browser.get(page.resolve().as_uri())
-    assert browser.execute_script("return document.readyState") == "complete"
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    # A page of many embedded figures can still be parsing when get() returns on a loaded
+    # machine (seen with the uncertainty_reward report): wait for it rather than fail.
+    WebDriverWait(browser, 60).until(
+        lambda b: b.execute_script("return document.readyState") == "complete"
+    )
     assert browser.title
     errors = [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]
     assert not errors, errors
@@ -456,7 +464,7 @@ def test_the_uncertainty_reward_headline_equals_the_tables(ur_run):
         sigma["roc_auc_low"],
         sigma["roc_auc_high"],
     )
-    assert f"{distance['roc_auc']:.2f}" in statistics[2].detail
+    assert f"distance from training: {distance['roc_auc']:.2f} [" in statistics[2].label
     # The page shows the same numbers, and the index page lists them.
     text = page_text(ur_run / "report" / "index.html")
     for statistic in statistics:

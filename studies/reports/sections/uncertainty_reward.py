@@ -159,7 +159,7 @@ def _statistics(run: RunResult, cell: tuple[str, str, str]) -> list[Statistic]:
             baseline = "n/a" if distance is None else _fmt(*_interval(distance, "roc_auc"))
             out.append(
                 Statistic(
-                    f"failure ROC-AUC of sigma_d ({name})",
+                    f"failure ROC-AUC of sigma_d ({name}; distance from training: {baseline})",
                     value,
                     low,
                     high,
@@ -319,7 +319,11 @@ def _asked(run: RunResult) -> list[str]:
             if section["continuum_num"]
             else ""
         )
-        evaluated = ", ".join(section["eval_labels"]) if section["eval_labels"] else "every one"
+        evaluated = (
+            f"listed contexts {', '.join(section['eval_labels'])}"
+            if section["eval_labels"]
+            else "every listed context"
+        )
         demos = (
             f"one demonstration per start state of {section['demo_initial_states']}"
             if section["demo_initial_states"]
@@ -336,7 +340,7 @@ def _asked(run: RunResult) -> list[str]:
         paragraphs.append(
             f"{domain}: families {', '.join(section['families'])}; trained on context "
             f"{section['train_single']} (single) or {', '.join(section['train_set'])} (set), "
-            f"{demos}{noise}, window k = {section['window']}; evaluated on listed contexts "
+            f"{demos}{noise}, window k = {section['window']}; evaluated on "
             f"{evaluated}{continuum}, {section['num_eval_episodes']} episodes each; failure: "
             f"{rule}; detector c = {section['detector_c']:g}, m = {section['detector_m']}, "
             f"t_start = {section['detector_t_start']}, Omega = {section['detector_omega_rule']}."
