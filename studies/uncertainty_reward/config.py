@@ -25,6 +25,7 @@ __all__ = [
     "DomainSettings",
     "FurutaSettings",
     "HalfCheetahSettings",
+    "MujocoSettings",
     "SlidingBlockSettings",
     "SwimmerSettings",
     "UncertaintyRewardConfig",
@@ -304,15 +305,13 @@ class FurutaSettings(DomainSettings):
 
 
 @study_config
-class HalfCheetahSettings(DomainSettings):
-    """HalfCheetah: trained on context 0 (the stock masses) or on contexts 0, 2 and 8 (stock,
-    a 0.5 kg torso, a 10 kg torso with a 4.5 kg back thigh), evaluated on contexts 0..9 (those
-    with committed experts); 5 demonstrations per context (the original's); failure is a return
-    below half the expert's on the same start; the original's proof-of-concept detector (c = 7,
-    m = 200, t_start = 200, Omega = max)."""
+class MujocoSettings(DomainSettings):
+    """What HalfCheetah and Swimmer share: evaluation on contexts 0..9 (those with committed
+    experts), 5 demonstrations per context (the original's) with clean labels under small
+    injected noise, the original's 90-30-10 network, failure as a return below half the expert's
+    on the same start, and the original's detector window (m = 200, t_start = 200, Omega = max)."""
 
     train_single: str = "0"
-    train_set: tuple[str, ...] = ("0", "2", "8")
     demos_per_context: int = 5
     demo_action_noise: float = 0.1
     eval_labels: tuple[str, ...] = ("0", "1", "2", "3", "4", "5", "6", "7", "8", "9")
@@ -327,7 +326,6 @@ class HalfCheetahSettings(DomainSettings):
     sparse_gp_inducing: int = 256
     sparse_gp_steps: int = 1000
     sparse_gp_batch_size: int = 1024
-    detector_c: float = 7.0
     detector_m: int = 200
     detector_t_start: int = 200
     detector_omega_rule: str = "max"
@@ -335,32 +333,23 @@ class HalfCheetahSettings(DomainSettings):
 
 
 @study_config
-class SwimmerSettings(DomainSettings):
-    """Swimmer: trained on context 0 (stock) or on contexts 0, 4 and 7 (stock, a 10 m torso, a
-    32 kg back segment), evaluated on contexts 0..9; otherwise as HalfCheetah, with the
-    original's Swimmer detector (c = 20, m = 200, t_start = 200, Omega = max)."""
+class HalfCheetahSettings(MujocoSettings):
+    """HalfCheetah: trained on context 0 (the stock masses) or on contexts 0, 2 and 8 (stock,
+    a 0.5 kg torso, a 10 kg torso with a 4.5 kg back thigh); the original's proof-of-concept
+    threshold c = 7 (the rest as :class:`MujocoSettings`)."""
 
-    train_single: str = "0"
+    train_set: tuple[str, ...] = ("0", "2", "8")
+    detector_c: float = 7.0
+
+
+@study_config
+class SwimmerSettings(MujocoSettings):
+    """Swimmer: trained on context 0 (stock) or on contexts 0, 4 and 7 (stock, a 10 m torso, a
+    32 kg back segment); the original's Swimmer threshold c = 20 (the rest as
+    :class:`MujocoSettings`)."""
+
     train_set: tuple[str, ...] = ("0", "4", "7")
-    demos_per_context: int = 5
-    demo_action_noise: float = 0.1
-    eval_labels: tuple[str, ...] = ("0", "1", "2", "3", "4", "5", "6", "7", "8", "9")
-    num_eval_episodes: int = 5
-    hidden_sizes: tuple[int, ...] = (90, 30, 10)
-    bnn_epochs: int = 100
-    bnn_batch_size: int = 256
-    bnn_final_learning_rate: float = 1e-3
-    thakur2019_epochs: int = 100
-    ensemble_steps: int = 4000
-    ensemble_batch_size: int = 256
-    sparse_gp_inducing: int = 256
-    sparse_gp_steps: int = 1000
-    sparse_gp_batch_size: int = 1024
     detector_c: float = 20.0
-    detector_m: int = 200
-    detector_t_start: int = 200
-    detector_omega_rule: str = "max"
-    failure: str = "expert_shortfall"
 
 
 @study_config
