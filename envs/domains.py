@@ -35,6 +35,7 @@ __all__ = [
     "Domain",
     "DomainBase",
     "Expert",
+    "find_unlisted_labels",
     "get_domain",
     "register_domain",
     "replace_config",
@@ -218,3 +219,19 @@ def get_domain(name: str, **options: Any) -> Domain:
         known = ", ".join(sorted(DOMAINS)) or "none"
         raise ValueError(f"unknown domain {name!r}; registered domains: {known}") from None
     return factory(**options)
+
+
+def find_unlisted_labels(
+    domain_names: Sequence[str], labels: Sequence[str]
+) -> list[tuple[str, str]]:
+    """The ``(domain, label)`` pairs among ``domain_names`` x ``labels`` whose domain lists no
+    context of that label (for command lines that take context labels, checked before any work)."""
+    missing = []
+    for name in domain_names:
+        family = get_domain(name).family
+        for label in labels:
+            try:
+                family.get_context(label)
+            except (KeyError, ValueError, TypeError, IndexError):
+                missing.append((name, label))
+    return missing

@@ -95,15 +95,10 @@ def parse_arguments(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
     refuse_repeats(parser, "--domains", args.domains)
-    from envs.domains import get_domain
+    from envs.domains import find_unlisted_labels
 
-    for domain_name in args.domains:
-        family = get_domain(domain_name).family
-        for label in args.contexts:
-            try:
-                family.get_context(label)
-            except (KeyError, ValueError, TypeError, IndexError):
-                parser.error(f"argument --contexts: {domain_name} has no context {label!r}")
+    for domain_name, label in find_unlisted_labels(args.domains, args.contexts)[:1]:
+        parser.error(f"argument --contexts: {domain_name} has no context {label!r}")
     return args
 
 

@@ -206,3 +206,13 @@ def test_wrong_values_are_a_value_error_naming_what_is_allowed(name):
         for bad, match in cases:
             with pytest.raises(ValueError, match=match):
                 resolve(bad)
+
+
+def test_find_unlisted_labels_names_each_domain_and_label_without_a_listed_context():
+    from envs.domains import find_unlisted_labels
+
+    assert find_unlisted_labels(["HalfCheetah", "Swimmer"], ["0", "9"]) == []
+    assert find_unlisted_labels(["HalfCheetah", "SlidingBlock"], ["0", "65"]) == [
+        ("HalfCheetah", "65"),
+        ("SlidingBlock", "0"),
+    ]
