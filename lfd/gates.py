@@ -11,6 +11,15 @@
   :func:`matching_random_schedule`, :func:`random_request_positions`).
 * :class:`OracleGate`: requests exactly when the current policy's mean episode reward on the
   context falls below a stated fraction of the expert's on the same seeded episodes.
+* :class:`QuantileGate`: the detector's probe with ThriftyDAgger's novelty threshold, the
+  ``1 - target_rate`` quantile of the policy's sigma_t on its own training windows.
+* :class:`ConformalGate`: the detector's probe with a conformal threshold on the episode score
+  (:mod:`lfd.conformal`), recalibrated after every fit on fresh episodes of the trained contexts,
+  so that on a trained context it fires with probability at most ``alpha``.
+
+The detector, quantile and conformal gates are the *probing* gates (:data:`ProbingGate`): they
+share the probe episode, the two protocols and the cap on requests per context, and differ only
+in the threshold the smoothed sigma_t is compared against after each fit.
 
 Every gate requests on the first context of a sequence (there is no policy before it).
 """
@@ -29,9 +38,12 @@ from lfd.results import LearnerResult
 
 __all__ = [
     "AlwaysGate",
+    "ConformalGate",
     "DetectorGate",
     "Gate",
     "OracleGate",
+    "ProbingGate",
+    "QuantileGate",
     "ScheduleGate",
     "matching_random_schedule",
     "random_request_positions",
@@ -84,6 +96,95 @@ class DetectorGate:
     @property
     def name(self) -> str:
         return "active"
+
+    @property
+    def probe(self) -> DetectorConfig:
+        """The smoothing and start of the probe's decisions (with ``c``, compared to Omega)."""
+        return self.detector
+
+
+Protocol = Literal["paper", "thakur2019-code"]
+
+
+def _check_probing(owner: str, gate: QuantileGate | ConformalGate) -> None:
+    check_int(owner, "m", gate.m, minimum=1)
+    check_int(owner, "t_start", gate.t_start, minimum=1)
+    check_choice(owner, "protocol", gate.protocol, ("paper", "thakur2019-code"))
+    check_int(owner, "max_requests_per_context", gate.max_requests_per_context, minimum=1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class QuantileGate:
+    """ThriftyDAgger's novelty gate (Hoque et al., CoRL 2021): after every fit the threshold is
+    the ``1 - target_rate`` quantile of the policy's sigma_t on all of its training windows
+    (:func:`lfd.conformal.quantile_threshold`); a probe fires when its smoothed sigma_t exceeds it.
+
+    ThriftyDAgger compares the per-state novelty (``m = 1``); a larger ``m`` and ``t_start`` use
+    the detector's smoothing, so that against :class:`DetectorGate` only the threshold differs.
+    """
+
+    target_rate: float = 0.05
+    """Fraction of training windows whose sigma_t lies above the threshold."""
+    m: int = 1
+    t_start: int = 1
+    protocol: Protocol = "paper"
+    max_requests_per_context: int = 3
+
+    def __post_init__(self) -> None:
+        rate = check_number("QuantileGate", "target_rate", self.target_rate, positive=True)
+        if rate >= 1:
+            raise ValueError(f"QuantileGate: target_rate must be in (0, 1), got {rate}")
+        _check_probing("QuantileGate", self)
+
+    @property
+    def name(self) -> str:
+        return "quantile"
+
+    @property
+    def probe(self) -> DetectorConfig:
+        return DetectorConfig(c=1.0, m=self.m, t_start=self.t_start)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConformalGate:
+    """A gate with a guaranteed false-alarm rate on the contexts trained so far.
+
+    After every fit, ``num_calibration_episodes`` fresh episodes of every trained context (seeds
+    from the run seed, ``"calibration"`` and the fit's number) are scored with the detector's
+    episode score (:func:`lfd.conformal.episode_scores`: the largest smoothed sigma_t from
+    ``t_start`` on), pooled, and the threshold becomes their conformal quantile
+    (:func:`lfd.conformal.conformal_threshold`). A probe fires when its smoothed sigma_t exceeds
+    the threshold, so a fresh episode of a trained context, drawn as the calibration's were (each
+    trained context equally likely), fires with probability at most ``alpha``. With fewer than
+    ``ceil(1 / alpha) - 1`` pooled episodes no finite threshold has that guarantee and the gate
+    never fires.
+    """
+
+    alpha: float = 0.1
+    """The false-alarm rate on trained contexts that the threshold guarantees (replaces ``c``)."""
+    num_calibration_episodes: int = 10
+    """Fresh calibration episodes per trained context after every fit."""
+    m: int = 50
+    t_start: int = 1
+    protocol: Protocol = "paper"
+    max_requests_per_context: int = 3
+
+    def __post_init__(self) -> None:
+        alpha = check_number("ConformalGate", "alpha", self.alpha, positive=True)
+        if alpha >= 1:
+            raise ValueError(f"ConformalGate: alpha must be in (0, 1), got {alpha}")
+        check_int(
+            "ConformalGate", "num_calibration_episodes", self.num_calibration_episodes, minimum=1
+        )
+        _check_probing("ConformalGate", self)
+
+    @property
+    def name(self) -> str:
+        return "conformal"
+
+    @property
+    def probe(self) -> DetectorConfig:
+        return DetectorConfig(c=1.0, m=self.m, t_start=self.t_start)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -153,7 +254,10 @@ class OracleGate:
         return "oracle"
 
 
-Gate = DetectorGate | AlwaysGate | ScheduleGate | OracleGate
+ProbingGate = DetectorGate | QuantileGate | ConformalGate
+"""The gates that probe each context with the detector and request when it fires."""
+
+Gate = DetectorGate | QuantileGate | ConformalGate | AlwaysGate | ScheduleGate | OracleGate
 
 
 def random_request_positions(

@@ -29,15 +29,46 @@ from envs.rollouts import RolloutResult, rollout
 from envs.windows import build_window_dataset
 from inference.fit import fit
 from lfd.config import ActiveLearnerConfig
+from lfd.conformal import conformal_threshold, episode_scores, quantile_threshold
 from lfd.detector import UncertaintyDetector, compute_omega
 from lfd.evaluation import make_policy_fn
-from lfd.gates import AlwaysGate, DetectorGate, Gate, OracleGate, ScheduleGate
+from lfd.gates import (
+    AlwaysGate,
+    ConformalGate,
+    DetectorGate,
+    Gate,
+    OracleGate,
+    QuantileGate,
+    ScheduleGate,
+)
 from lfd.ledger import Ledger, RequestRecord, VisitRecord
 from lfd.results import LearnerResult
 from lfd.seeds import derive_seed
 from models.protocol import PredictivePolicy
 
-__all__ = ["run_learner"]
+__all__ = ["FitPolicy", "fit_in_place", "run_learner"]
+
+_PROBING = (DetectorGate, QuantileGate, ConformalGate)
+
+FitPolicy = Callable[..., PredictivePolicy]
+"""``fit_policy(policy, inputs, targets, *, config, seed) -> fitted policy``: how the learner
+fits (it may return another object that predicts as the fitted ``policy`` would, e.g. one loaded
+from a cache)."""
+
+
+def fit_in_place(
+    policy: PredictivePolicy, inputs: np.ndarray, targets: np.ndarray, *, config: Any, seed: int
+) -> PredictivePolicy:
+    """The default :data:`FitPolicy`: :func:`inference.fit.fit` on ``policy`` itself."""
+    fit(policy, inputs, targets, config=config, seed=seed, progress=False)
+    return policy
+
+
+def _strictly_above(threshold: float) -> float:
+    """The detector fires at ``smoothed >= threshold``; the quantile and conformal thresholds
+    are exceeded only strictly (a calibration score equal to the threshold must not count as a
+    firing), so the detector gets the next float above them."""
+    return float(np.nextafter(threshold, np.inf)) if np.isfinite(threshold) else threshold
 
 
 def _check_contexts(owner: str, name: str, contexts: Any, domain: Domain) -> list[Context]:
@@ -69,6 +100,7 @@ def run_learner(
     config: ActiveLearnerConfig,
     seed: int,
     eval_contexts: Sequence[Context] | None = None,
+    fit_policy: FitPolicy = fit_in_place,
 ) -> LearnerResult:
     """Walk through ``sequence`` requesting demonstrations where ``gate`` says so.
 
@@ -90,6 +122,10 @@ def run_learner(
             rate with a BBB in the loop, and fewer contexts or ``num_eval_episodes`` cut it). The
             original code validated on the MuJoCo contexts 0..9 only
             (``domain.family.contexts()[:10]``).
+        fit_policy: how each retraining fits the fresh policy (default :func:`fit_in_place`; a
+            study passes one that loads the same fit from its cache, so that learners sharing a
+            data set and fit seed fit it once). Only with ``retrain="scratch"``: a warm start
+            continues from state that a cache key of the data would not see.
 
     Returns:
         A :class:`LearnerResult` with the ledger, Omegas, evaluations and the final policy.
@@ -109,8 +145,12 @@ def run_learner(
     )
     if isinstance(gate, ScheduleGate) and any(not 0 <= p < len(sequence) for p in gate.positions):
         raise ValueError(f"run_learner: schedule positions must lie in [0, {len(sequence)})")
-    if not isinstance(gate, DetectorGate | AlwaysGate | ScheduleGate | OracleGate):
+    if not isinstance(gate, (*_PROBING, AlwaysGate, ScheduleGate, OracleGate)):
         raise TypeError(f"run_learner: unknown gate {type(gate).__name__}")
+    if not callable(fit_policy):
+        raise TypeError(f"run_learner: fit_policy must be callable, got {fit_policy!r}")
+    if fit_policy is not fit_in_place and config.retrain != "scratch":
+        raise ValueError("run_learner: a custom fit_policy needs retrain='scratch'")
     if config.retrain == "warm" and not (
         is_dataclass(fit_config) and "warm_start" in {f.name for f in fields(fit_config)}
     ):
@@ -119,6 +159,7 @@ def run_learner(
             f"inference.svi.SVIConfig), got {type(fit_config).__name__}"
         )
     run = _LearnerRun(domain, gate, make_policy, fit_config, config, seed, eval_contexts)
+    run.fit_policy = fit_policy
     for position, context in enumerate(sequence):
         run.visit(position, context)
         run.evaluate(position)
@@ -130,6 +171,10 @@ def run_learner(
         evaluations=run.evaluations,
         policy=run.policy,
         trained_contexts=[c.id for c in run.trained],
+        thresholds=run.thresholds,
+        probe=gate.probe if isinstance(gate, _PROBING) else None,
+        seed=seed,
+        trained=tuple(run.trained),
     )
 
 
@@ -144,6 +189,9 @@ class _LearnerRun:
         self.config: ActiveLearnerConfig = config
         self.seed: int = seed
         self.detector_config = gate.detector if isinstance(gate, DetectorGate) else None
+        self.fit_policy: FitPolicy = fit_in_place
+        self.threshold = float("nan")  # a probing gate's threshold in force (see thresholds)
+        self.thresholds: list[float] = []
         self.ledger = Ledger()
         self.episodes: list[Episode] = []
         self.trained: list[Context] = []
@@ -209,14 +257,14 @@ class _LearnerRun:
         if self.policy is None:
             self.record_visit(position, context, gate="first", requested=True)
             self.request(position, context, "first")
-            if isinstance(gate, DetectorGate) and gate.protocol == "paper":
+            if isinstance(gate, _PROBING) and gate.protocol == "paper":
                 # Omega = 0 stands for a detector firing here, and Algorithm 1 restarts the
                 # episode in the same context after every retraining, the first one included.
                 self.probe_with_detector(position, context, attempt=1)
             elif isinstance(gate, ScheduleGate):
                 # The first request is one of the schedule's requests at position 0.
                 self.visit_with_schedule(position, context, attempt=1)
-        elif isinstance(gate, DetectorGate):
+        elif isinstance(gate, _PROBING):
             self.probe_with_detector(position, context)
         elif isinstance(gate, AlwaysGate):
             self.record_visit(position, context, gate=gate.name, requested=True)
@@ -246,6 +294,7 @@ class _LearnerRun:
             reference_reward=float("nan"),
             episode_seed=-1,
             trace=np.zeros(0),
+            threshold=float("nan"),
         )
         fields.update(probe)
         self.ledger.visits.append(
@@ -259,6 +308,7 @@ class _LearnerRun:
                 requested=requested,
                 omega=self.omega,
                 omega_inputs=self.omega_inputs.copy(),
+                num_requests_before=self.ledger.num_requests,
                 **fields,
             )
         )
@@ -270,9 +320,16 @@ class _LearnerRun:
         first training).
         """
         gate = self.gate
-        assert isinstance(gate, DetectorGate)
+        assert isinstance(gate, _PROBING)
         while True:
-            detector = UncertaintyDetector(gate.detector, omega=self.omega)
+            if isinstance(gate, DetectorGate):
+                detector = UncertaintyDetector(gate.detector, omega=self.omega)
+            else:
+                # c = 1: the threshold is absolute. A conformal gate with too few calibration
+                # episodes has an infinite threshold; the largest float stands in for it, as no
+                # finite sigma_t reaches it.
+                finite = min(self.threshold, float(np.finfo(np.float64).max))
+                detector = UncertaintyDetector(gate.probe, omega=finite)
             result = self.rollout(
                 self.act(),
                 [context],
@@ -302,6 +359,7 @@ class _LearnerRun:
                 episode_reward=float(result.total_rewards[0]),
                 episode_seed=int(result.episode_seeds[0]),
                 trace=result.uncertainty[0, :trace_length].copy(),
+                threshold=self.threshold,
             )
             if not request:
                 return
@@ -389,11 +447,20 @@ class _LearnerRun:
             fit_config = replace(fit_config, warm_start=True)
         self._acting = None  # the policy changes: the next act() freezes the new one
         start = time.perf_counter()
-        fit(self.policy, inputs, targets, config=fit_config, seed=fit_seed, progress=False)
+        if from_scratch:
+            self.policy = self.fit_policy(
+                self.policy, inputs, targets, config=fit_config, seed=fit_seed
+            )
+        else:
+            fit(self.policy, inputs, targets, config=fit_config, seed=fit_seed, progress=False)
         fit_time = time.perf_counter() - start
         omega_before = self.omega
+        threshold_before = self.threshold
         self.omega = self.recompute_omega()
         self.omegas.append(self.omega)
+        if isinstance(self.gate, _PROBING):
+            self.threshold = self.recompute_threshold(inputs)
+            self.thresholds.append(self.threshold)
         detector = self.detector_config
         self.ledger.requests.append(
             RequestRecord(
@@ -415,6 +482,8 @@ class _LearnerRun:
                 demo_seed=demo_seed,
                 retrain="scratch" if from_scratch else "warm",
                 omega_after=self.omega,
+                threshold=threshold_before,
+                threshold_after=self.threshold,
             )
         )
         self.evaluate(position)
@@ -432,3 +501,32 @@ class _LearnerRun:
         per_context = [float(means[evaluation.context_ids == c.id].mean()) for c in self.trained]
         self.omega_inputs = np.array(per_context)
         return compute_omega(self.omega_inputs, rule)
+
+    def recompute_threshold(self, inputs: np.ndarray) -> float:
+        """The probing gate's threshold for the new policy (the detector compares at ``>=``).
+
+        Detector: ``c * Omega``. Quantile: the ``1 - target_rate`` quantile of sigma_t on all
+        training windows ``inputs``. Conformal: the conformal quantile of the episode scores of
+        fresh episodes of every trained context (seeds from the run seed, ``"calibration"`` and
+        the number of requests so far, so no probe or evaluation shares them).
+        """
+        gate = self.gate
+        if isinstance(gate, DetectorGate):
+            return gate.detector.c * self.omega
+        if isinstance(gate, QuantileGate):
+            _, std = self.act()(inputs)
+            return _strictly_above(quantile_threshold(std.mean(axis=1), gate.target_rate))
+        assert isinstance(gate, ConformalGate)
+        calibration = self.rollout(
+            self.act(),
+            self.trained,
+            gate.num_calibration_episodes,
+            derive_seed(self.seed, "calibration", self.ledger.num_requests),
+        )
+        scores = episode_scores(
+            np.nan_to_num(calibration.uncertainty),
+            m=gate.m,
+            t_start=gate.t_start,
+            lengths=calibration.num_steps,
+        )
+        return _strictly_above(conformal_threshold(scores, gate.alpha))

@@ -54,6 +54,11 @@ class RequestRecord:
     with ``retrain="scratch"``) or ``"warm"`` (continued from the current policy)."""
     omega_after: float
     """Omega recomputed after this retraining."""
+    threshold: float = float("nan")
+    """The probing gate's threshold in force when the request was made (``c * Omega`` for the
+    detector; NaN for the other gates and the first request)."""
+    threshold_after: float = float("nan")
+    """The probing gate's threshold after this retraining (NaN for the other gates)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -97,6 +102,11 @@ class VisitRecord:
     episode_seed: int
     trace: np.ndarray = field(repr=False, compare=False)
     """Per-step sigma_t of the probe (empty without a probe), kept for offline replay."""
+    threshold: float = float("nan")
+    """What the probe's smoothed sigma_t was compared against (``c * Omega`` for the detector,
+    the quantile or conformal threshold for those gates; NaN without a probe)."""
+    num_requests_before: int = 0
+    """Requests made before this visit: the policy in force is the one after that many."""
 
 
 def records_to_columns(records: Sequence[object]) -> dict[str, np.ndarray]:

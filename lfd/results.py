@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from checks import check_int
+from envs.contexts import Context
 from envs.rollouts import RolloutResult
+from lfd.detector import DetectorConfig
 from lfd.ledger import Ledger
 from models.protocol import PredictivePolicy
 
@@ -29,6 +31,18 @@ class LearnerResult:
     result). Every evaluation uses the same seeded episodes."""
     policy: PredictivePolicy | None
     trained_contexts: list[str]
+    thresholds: list[float] = field(default_factory=list)
+    """A probing gate's threshold after every retraining (what the smoothed sigma_t is compared
+    against: ``c * Omega`` for the detector; ``inf`` where a conformal gate never fires); empty
+    for the other gates."""
+    probe: DetectorConfig | None = None
+    """A probing gate's detector settings (its ``m`` and ``t_start``; ``c = 1`` for the quantile
+    and conformal gates, whose threshold is absolute); ``None`` for the other gates."""
+    seed: int = 0
+    """The run's seed (the controller's frozen draws derive from it)."""
+    trained: tuple[Context, ...] = ()
+    """The trained contexts themselves, in the order first trained (``trained_contexts`` holds
+    their ids)."""
 
     def evaluation_after_requests(self, num_requests: int) -> RolloutResult:
         """The evaluation of the policy right after its ``num_requests``-th request."""
