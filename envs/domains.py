@@ -168,10 +168,13 @@ class DomainBase(abc.ABC):
             return replace_config(config, options, self.name), {}
         return replace_config(config, {k: options[k] for k in options if k in known}), extra
 
-    def make_env(self, context: Any, **options: Any) -> gym.Env:
-        """``gymnasium.make(env_id, context=..., **options)`` (with Gymnasium's checkers)."""
+    def make_env(self, context: Any, *, render_mode: str | None = None, **options: Any) -> gym.Env:
+        """``gymnasium.make(env_id, context=..., render_mode=..., **options)`` (with Gymnasium's
+        checkers); every domain's env renders ``render_mode="rgb_array"``."""
         config, extra = self._split_options(self.config, options)
         context = self.family.resolve(context)
+        if render_mode is not None:
+            extra["render_mode"] = render_mode
         return gym.make(self.env_id, context=context, **self._env_kwargs(config), **extra)
 
     def make_batched_env(self, contexts: Sequence[Any], **options: Any) -> BatchedEnv:

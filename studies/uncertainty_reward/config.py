@@ -82,6 +82,11 @@ class DomainSettings:
     eval_labels: tuple[str, ...] = ()
     """Listed contexts evaluated on; empty: every listed context."""
 
+    filmstrip_context: str = "1"
+    """Label of the untrained context whose episode the report's filmstrip shows beside one of
+    ``train_single`` (seed 0's ``single`` trials; see ``UncertaintyRewardConfig.filmstrip_frames``);
+    chosen as a listed context where the ``single`` policies fail."""
+
     continuum_parameter: str = ""
     """Context parameter swept by the dense continuum of evaluation contexts (e.g. ``mass``);
     empty: no continuum (the MuJoCo domains, whose experts exist for the listed contexts only)."""
@@ -196,6 +201,11 @@ class DomainSettings:
             raise ValueError(f"{owner}: families must not repeat, got {list(self.families)}")
         if not self.train_single:
             raise ValueError(f"{owner}: train_single must name a listed context")
+        if self.filmstrip_context == self.train_single:
+            raise ValueError(
+                f"{owner}: filmstrip_context must be an untrained context, not train_single "
+                f"{self.train_single!r}"
+            )
         if len(self.train_set) < 2 or len(set(self.train_set)) != len(self.train_set):
             raise ValueError(
                 f"{owner}: train_set must name at least two different contexts, got "
@@ -260,6 +270,7 @@ class SlidingBlockSettings(DomainSettings):
 
     train_single: str = "65"
     train_set: tuple[str, ...] = ("10", "90")
+    filmstrip_context: str = "4"
     demo_initial_states: str = "thakur2019-grid"
     continuum_parameter: str = "mass"
     continuum_start: float = 1.0
@@ -281,6 +292,7 @@ class FurutaSettings(DomainSettings):
     families: tuple[str, ...] = ("bbb", "deep_ensemble")
     train_single: str = "3"
     train_set: tuple[str, ...] = ("1", "5")
+    filmstrip_context: str = "6"
     demos_per_context: int = 20
     demo_action_noise: float = 0.2
     continuum_parameter: str = "tip_mass"
@@ -339,6 +351,7 @@ class HalfCheetahSettings(MujocoSettings):
     threshold c = 7 (the rest as :class:`MujocoSettings`)."""
 
     train_set: tuple[str, ...] = ("0", "2", "8")
+    filmstrip_context: str = "8"
     detector_c: float = 7.0
 
 
@@ -349,6 +362,7 @@ class SwimmerSettings(MujocoSettings):
     :class:`MujocoSettings`)."""
 
     train_set: tuple[str, ...] = ("0", "4", "7")
+    filmstrip_context: str = "4"
     detector_c: float = 20.0
 
 
@@ -393,6 +407,12 @@ class UncertaintyRewardConfig:
     artifact_draws: int = 100
     """Draws per state kept in the artifact."""
 
+    filmstrip_frames: int = 6
+    """Frames of each filmstrip (0: none). Seed 0's ``single`` trials replay one episode of the
+    policy in its training context and in the section's ``filmstrip_context`` with
+    ``render_mode="rgb_array"`` and keep these frames and its sigma_t trace
+    (``artifacts/filmstrip.npz``), which the report shows beside the detector's threshold."""
+
     bootstrap_resamples: int = 1000
     """Cluster-bootstrap resamples (of contexts) behind every confidence interval."""
 
@@ -417,9 +437,12 @@ class UncertaintyRewardConfig:
             ("calibration_draws", 2),
             ("artifact_states", 0),
             ("artifact_draws", 1),
+            ("filmstrip_frames", 0),
             ("bootstrap_resamples", 10),
         ):
             check_int(owner, name, getattr(self, name), minimum=minimum)
+        if self.filmstrip_frames == 1:
+            raise ValueError(f"{owner}: filmstrip_frames must be 0 (none) or at least 2")
         if self.artifact_draws > self.calibration_draws:
             raise ValueError(f"{owner}: artifact_draws must not exceed calibration_draws")
         level = check_number(owner, "confidence_level", self.confidence_level)

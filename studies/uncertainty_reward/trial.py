@@ -476,6 +476,80 @@ def summarise_uncertainty(
     return out
 
 
+FILMSTRIP_ROLES = ("trained", "untrained")
+"""The two episodes of a filmstrip artifact: the training context, and the untrained one."""
+
+
+def filmstrip_env_options(domain_name: str) -> dict[str, Any]:
+    """Frame options of a domain's env: a small MuJoCo frame from the camera that follows the
+    body (the stock free camera stays put while HalfCheetah runs out of view)."""
+    if domain_name in ("HalfCheetah", "Swimmer"):
+        return {"width": 240, "height": 180, "camera_name": "track"}
+    return {}
+
+
+def record_filmstrips(
+    domain: Any,
+    act: Act,
+    section: DomainSettings,
+    contexts: Sequence[Any],
+    *,
+    omega: float,
+    seed: int,
+    num_frames: int,
+) -> bytes:
+    """``filmstrip.npz``: for each of :data:`FILMSTRIP_ROLES` (``contexts`` in that order) one
+    seeded episode's frames and its epistemic sigma_t, smoothed sigma_t and rewards, the
+    detector's threshold c * Omega and the step where it would have fired (-1: never), as
+    :func:`summarise_uncertainty` replays it on the evaluation episodes."""
+    from envs.filmstrip import record_filmstrip
+    from lfd.detector import DetectorConfig, replay_detector
+
+    detector = DetectorConfig(
+        c=section.detector_c,
+        m=section.detector_m,
+        t_start=section.detector_t_start,
+        omega_rule=section.detector_omega_rule,
+    )
+
+    def policy(windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        mean, epistemic, _ = act(windows)
+        return mean, epistemic
+
+    arrays: dict[str, np.ndarray] = {
+        "omega": np.float64(omega),
+        "c": np.float64(section.detector_c),
+        "m": np.int64(section.detector_m),
+        "t_start": np.int64(section.detector_t_start),
+    }
+    for role, context in zip(FILMSTRIP_ROLES, contexts, strict=True):
+        strip = record_filmstrip(
+            domain,
+            context,
+            policy,
+            window=section.window,
+            seed=seed,
+            num_frames=num_frames,
+            env_options=filmstrip_env_options(domain.name),
+        )
+        replay = replay_detector(strip.uncertainty, detector, omega=omega)
+        arrays.update(
+            {
+                f"{role}_context": np.array(strip.context_label),
+                f"{role}_frames": strip.frames,
+                f"{role}_frame_steps": strip.frame_steps,
+                f"{role}_sigma": strip.uncertainty,
+                f"{role}_smoothed": replay.smoothed[0],
+                f"{role}_rewards": strip.rewards,
+                f"{role}_fire_step": np.int64(replay.fire_step[0]),
+                f"{role}_threshold": np.float64(replay.threshold[0]),
+            }
+        )
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return buffer.getvalue()
+
+
 def failure_flags(
     rule: str,
     fraction: float,
@@ -825,6 +899,18 @@ def run_trial(config: UncertaintyRewardConfig, key: dict, context: TrialContext)
             }
         ]
     )
+    artifacts = {"posterior_predictive.npz": artifact}
+    if config.filmstrip_frames and setting == "single" and seed_index == 0:
+        untrained = domain.family.resolve(section.filmstrip_context)
+        artifacts["filmstrip.npz"] = record_filmstrips(
+            domain,
+            act,
+            section,
+            [training[0], untrained],
+            omega=omega,
+            seed=eval_seed,
+            num_frames=config.filmstrip_frames,
+        )
     return TrialOutput(
         tables={
             "episodes": episode_rows,
@@ -832,5 +918,5 @@ def run_trial(config: UncertaintyRewardConfig, key: dict, context: TrialContext)
             "calibration": calibration,
             "calibration_states": states,
         },
-        artifacts={"posterior_predictive.npz": artifact},
+        artifacts=artifacts,
     )

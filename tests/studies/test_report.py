@@ -426,9 +426,26 @@ def test_the_uncertainty_reward_report_has_its_sections_and_figures(ur_run):
         "calibration-pit",
         "calibration-nll-crps",
         "calibration-sharpness-vs-error",
+        "pictures-of-behaviour-filmstrip-slidingblock",
+        "pictures-of-behaviour-filmstrip-furuta",
     ):
         assert (figures / f"{stem}.png").read_bytes().startswith(PNG_MAGIC), stem
         assert ET.parse(figures / f"{stem}.svg").getroot().tag.endswith("svg"), stem
+
+
+def test_a_damaged_filmstrip_is_a_note_and_the_rest_still_renders(ur_run, tmp_path):
+    copy = tmp_path / "run"
+    shutil.copytree(ur_run, copy, ignore=shutil.ignore_patterns("report"))
+    damaged = sorted(copy.glob("trials/trial/*SlidingBlock*/artifacts/filmstrip.npz"))
+    assert damaged
+    for path in damaged:
+        path.write_bytes(b"not a zip")
+    page = write_report(copy)
+    text = page_text(page)
+    assert "unreadable filmstrip.npz" in text
+    figures = copy / "report" / "figures"
+    assert (figures / "pictures-of-behaviour-filmstrip-furuta.png").is_file()
+    assert not (figures / "pictures-of-behaviour-filmstrip-slidingblock.png").exists()
 
 
 def test_the_uncertainty_reward_headline_equals_the_tables(ur_run):

@@ -4,6 +4,7 @@ its statistics, and its config (every domain reachable)."""
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pandas as pd
@@ -142,6 +143,46 @@ def test_the_smoke_artifacts_hold_posterior_predictive_draws(smoke):
     assert ((coverage >= 0) & (coverage <= 1)).all().all()
     # Wider central intervals cover at least as much.
     assert (coverage.diff(axis=1).iloc[:, 1:] >= 0).all().all()
+
+
+@pytest.mark.slow
+def test_seed_0s_single_trials_keep_filmstrips_whose_detector_matches_the_episodes(smoke):
+    from lfd.detector import DetectorConfig, replay_detector
+
+    _, run = smoke
+    keys = [k for k in trial_keys(SMOKE, {}) if k["setting"] == "single" and k["seed_index"] == 0]
+    paths = sorted((run.path / "trials").glob("trial/*/artifacts/filmstrip.npz"))
+    assert len(paths) == len(keys) > 0
+    for path in paths:
+        key = json.loads((path.parent.parent / "trial.json").read_text())["key"]
+        section = SMOKE.section(key["domain"])
+        with np.load(path, allow_pickle=False) as data:
+            assert str(data["trained_context"]) == section.train_single
+            assert str(data["untrained_context"]) == section.filmstrip_context
+            for role in ("trained", "untrained"):
+                frames, sigma = data[f"{role}_frames"], data[f"{role}_sigma"]
+                assert frames.dtype == np.uint8 and len(frames) == len(data[f"{role}_frame_steps"])
+                assert len(frames) >= SMOKE.filmstrip_frames and frames.std() > 0
+                assert np.isfinite(sigma).all() and (sigma > 0).all()
+                # The stored decision is the detector's own on the stored trace, at the
+                # trial's threshold c * Omega.
+                detector = DetectorConfig(
+                    c=section.detector_c,
+                    m=section.detector_m,
+                    t_start=section.detector_t_start,
+                    omega_rule=section.detector_omega_rule,
+                )
+                replay = replay_detector(sigma, detector, omega=float(data["omega"]))
+                assert int(data[f"{role}_fire_step"]) == int(replay.fire_step[0])
+                assert float(data[f"{role}_threshold"]) == section.detector_c * float(data["omega"])
+        fits = run.tables["fits"]
+        omega = fits[
+            (fits["domain"] == key["domain"])
+            & (fits["family"] == key["family"])
+            & (fits["setting"] == "single")
+            & (fits["seed_index"] == 0)
+        ]["omega"]
+        assert float(omega.iloc[0]) == float(np.load(path, allow_pickle=False)["omega"])
 
 
 @pytest.mark.slow

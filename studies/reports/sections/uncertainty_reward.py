@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from studies.reports.figures import new_figure
+from studies.reports.filmstrips import draw_filmstrip, find_filmstrips, pick_filmstrip
 from studies.reports.model import Figure, Section, Statistic, Table
 from studies.store import RunResult
 
@@ -707,6 +708,51 @@ def _calibration_section(run: RunResult, episodes: pd.DataFrame) -> Section | No
     )
 
 
+def _behaviour_section(run: RunResult) -> Section | None:
+    """One filmstrip per domain, of the headline family where it has one."""
+    artifacts, problems = find_filmstrips(run.path)
+    if not artifacts and not problems:
+        return None
+    config = run.manifest["config"]
+    figures = []
+    for domain in config["domains"]:
+        families = config[DOMAIN_SECTIONS[domain]]["families"]
+        order = [HEADLINE_FAMILY, *(f for f in families if f != HEADLINE_FAMILY)]
+        artifact = pick_filmstrip(artifacts, domain, order)
+        if artifact is None:
+            continue
+        family = artifact.key["family"]
+        section = config[DOMAIN_SECTIONS[domain]]
+        figures.append(
+            draw_filmstrip(
+                f"filmstrip-{domain.lower()}",
+                f"{domain}: {family} trained on context {section['train_single']}",
+                artifact,
+                f"{domain}, {family} (seed 0, trained on context {section['train_single']}): "
+                "one episode in the training context (top) and one in the untrained context "
+                f"{section['filmstrip_context']} (bottom), from the same start state as the "
+                "evaluation's first episode, acting with the predictive mean. Under each row "
+                "of frames: the epistemic sigma_t at every step, the smoothed sigma_t the "
+                f"detector compares (m = {section['detector_m']}) and its threshold c * Omega "
+                f"(c = {section['detector_c']:g}); a red cross marks where the detector would "
+                "fire (after t_start), grey lines the steps the frames show.",
+            )
+        )
+    if not figures and not problems:
+        return None
+    return Section(
+        "Pictures of behaviour",
+        prose=(
+            "What the policy does where its uncertainty rises: frames of one episode in a "
+            "trained and in an untrained context, each above its sigma_t trace. The frames are "
+            "rendered with render_mode='rgb_array' by the domain's Gymnasium env, wrapped so "
+            "that the policy sees the windows it was trained on.",
+        ),
+        figures=tuple(figures),
+        notes=tuple(problems),
+    )
+
+
 def sections(run: RunResult) -> list[Section]:
     config = run.manifest["config"]
     episodes = _table(run, "episodes")
@@ -754,6 +800,9 @@ def sections(run: RunResult) -> list[Section]:
             notes=tuple(notes),
         )
     ]
+    behaviour = _behaviour_section(run)
+    if behaviour is not None:
+        out.append(behaviour)
     calibration = _calibration_section(run, episodes)
     if calibration is not None:
         out.append(calibration)
