@@ -1,0 +1,273 @@
+"""The scaling study: its smoke profile through the runner, the alignment of scored windows with
+the windows the policy acts on, its aggregates against known answers, and its config."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from studies.config import ConfigError, resolve_config
+from studies.registry import get_study
+from studies.runner import run_study
+from studies.scaling.analysis import fixed_effects_slope, gp_vs_bnn_table, slopes_table
+from studies.scaling.trial import (
+    check_windows_aligned,
+    expert_windows,
+    make_candidates,
+    training_windows,
+    trial_keys,
+    visited_windows,
+)
+from studies.store import load_run
+from studies.uncertainty_reward.trial import controller_act, make_domain, run_policy
+
+STUDY = get_study("scaling")
+SMOKE = resolve_config(STUDY.config_class, profile=STUDY.profiles["smoke"])
+
+
+def config_with(*sets: tuple[str, object], profile: str = "smoke"):
+    return resolve_config(STUDY.config_class, profile=STUDY.profiles[profile], sets=list(sets))
+
+
+# -- the smoke profile through the runner ---------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    root = tmp_path_factory.mktemp("scaling")
+    summary = run_study(
+        STUDY, SMOKE, profile="smoke", out=root / "run", cache_dir=root / "cache", progress=False
+    )
+    assert summary.complete and not summary.failed, summary.line()
+    return load_run(root / "run")
+
+
+def test_the_smoke_profile_writes_every_table_finite_one_row_per_key(smoke):
+    assert set(smoke.tables) == {s.name for s in STUDY.schemas}
+    for schema in STUDY.schemas:
+        frame = schema.validate(smoke.tables[schema.name])
+        assert len(frame), schema.name
+        assert not frame.duplicated(list(schema.keys)).any(), schema.name
+    keys = trial_keys(SMOKE, {})
+    section = SMOKE.sliding_block
+    cost, accuracy = smoke.tables["cost"], smoke.tables["accuracy"]
+    assert len(cost) == len(keys)
+    assert len(accuracy) == len(keys) * len(section.eval_labels)
+    assert len(smoke.tables["tuning"]) == len(keys) * SMOKE.num_candidates
+    scores = [c for c in accuracy.columns if c.startswith(("heldout_", "visited_"))]
+    assert np.isfinite(accuracy[scores].to_numpy(float)).all()
+    assert np.isfinite(cost[["fit_time_s", "latency_single_ms", "latency_batch_ms"]]).all().all()
+    # One candidate kept per trial, and it is the best on validation by the config's metric.
+    tuning = smoke.tables["tuning"]
+    trial = ["domain", "window", "num_windows", "family", "seed_index"]
+    assert (tuning.groupby(trial)["selected"].sum() == 1).all()
+    best = tuning.loc[tuning.groupby(trial)["validation_mse"].idxmin()]
+    assert best["selected"].all()
+
+
+def test_the_exact_gp_gives_way_to_the_sparse_gp_above_its_limit_and_says_so(smoke):
+    cost = smoke.tables["cost"].set_index(["family", "num_windows", "window"])
+    limit = SMOKE.sliding_block.exact_gp_max_points
+    for (family, n, _), row in cost.iterrows():
+        if family == "exact_gp":
+            assert row["model"] == ("exact_gp" if n <= limit else "sparse_gp")
+        if row["model"] in ("exact_gp", "sparse_gp"):
+            # The pinned solver is the one that ran (GPyTorch would switch to CG above 800).
+            assert row["solver"] == "cholesky" and row["solver_used"] == "cholesky"
+        assert pd.isna(row["num_inducing"]) == (row["model"] != "sparse_gp")
+        assert row["memory_method"] in ("vmhwm_reset", "ru_maxrss_delta")
+
+
+def test_the_smoke_aggregates_have_slopes_and_the_claim_per_k(smoke):
+    slopes = smoke.tables["slopes"]
+    assert set(slopes["variable"]) == {"num_windows", "input_dim"}
+    # The exact GP's slope against n would mix in its sparse fallback: it has none here.
+    exact = slopes[slopes["family"] == "exact_gp"]
+    assert "num_windows" not in set(exact["variable"])
+    claim = smoke.tables["gp_vs_bnn"]
+    section = SMOKE.sliding_block
+    per_cell = len(section.windows) + 1  # every k and the change from the smallest to the largest
+    assert len(claim) == 2 * len(section.num_windows) * per_cell
+    assert np.isfinite(claim["difference"]).all()
+    change = claim[claim["window"] == 0].set_index(["num_windows", "evaluation"])
+    per_k = claim[claim["window"] > 0].pivot_table(
+        index=["num_windows", "evaluation"], columns="window", values="difference"
+    )
+    expected = per_k[max(section.windows)] - per_k[min(section.windows)]
+    assert np.allclose(change.loc[expected.index, "difference"], expected)
+
+
+# -- alignment: the windows scored are the windows the policy acted on ----------------------------
+
+
+@pytest.mark.parametrize("window", [1, 3])
+def test_the_gp_is_scored_on_exactly_the_windows_it_acted_on(window):
+    """The original evaluated its GP on inputs one step off its training windows. Here the
+    windows a rollout's policy is given are recorded and compared with the windows the
+    evaluation builds from that rollout (with the training windows' builder), and the GP's
+    predictive mean at the offline windows is the action it applied."""
+    config = config_with(("sliding_block.exact_gp_max_points", 500))
+    section = config.sliding_block
+    domain = make_domain("SlidingBlock", section)
+    inputs, targets = training_windows(
+        domain, section, window=window, num_windows=80, run_seed=0, seed_index=0, cache=None
+    )
+    candidate = make_candidates("exact_gp", section, config, inputs.shape[1], 1, 80)[0]
+    assert candidate.model == "exact_gp"
+    from inference.fit import fit
+
+    fit(candidate.policy, inputs, targets, config=candidate.fit_config, seed=0, progress=False)
+    policy = candidate.policy
+    controller = policy.controller(num_samples=4, seed=0)
+    contexts = [domain.family.resolve(label) for label in ("10", "65")]
+    episodes = run_policy(
+        domain,
+        controller_act(controller),
+        contexts,
+        num_episodes=2,
+        seed=3,
+        window=window,
+        record_windows=True,
+    )
+    offline, rows, steps = visited_windows(episodes.result, window)
+    assert len(offline) == int(episodes.result.num_steps.sum())
+    check_windows_aligned(episodes.windows, offline, rows, steps)
+    assert np.array_equal(episodes.windows[rows, steps], offline)
+    mean = policy.predict(torch.from_numpy(offline), num_samples=2, seed=0).mean.double().numpy()
+    np.testing.assert_allclose(mean, episodes.result.actions[rows, steps], rtol=1e-6, atol=1e-9)
+    # A one-step shift (the original's bug) is caught: by the check, and by the actions.
+    shifted = np.roll(offline, 1, axis=0)
+    with pytest.raises(RuntimeError, match="differ from the windows the policy acted on"):
+        check_windows_aligned(episodes.windows, shifted, rows, steps)
+    wrong = policy.predict(torch.from_numpy(shifted), num_samples=2, seed=0).mean.double().numpy()
+    assert not np.allclose(wrong, episodes.result.actions[rows, steps], rtol=1e-3, atol=1e-6)
+
+
+def test_the_training_and_test_windows_come_from_one_builder_and_the_same_rows_at_every_k():
+    section = SMOKE.sliding_block
+    domain = make_domain("SlidingBlock", section)
+    small = training_windows(
+        domain, section, window=1, num_windows=50, run_seed=0, seed_index=0, cache=None
+    )
+    large = training_windows(
+        domain, section, window=3, num_windows=50, run_seed=0, seed_index=0, cache=None
+    )
+    # The same (episode, step) rows: the window's newest state slot is the k = 1 window, and
+    # the targets are the same expert actions.
+    np.testing.assert_array_equal(large[0][:, -small[0].shape[1] :], small[0])
+    np.testing.assert_array_equal(large[1], small[1])
+    test = expert_windows(
+        domain,
+        domain.family.resolve("65"),
+        section,
+        num_episodes=2,
+        window=3,
+        seed=7,
+        cache=None,
+    )
+    assert test["inputs"].shape == (2 * domain.horizon, large[0].shape[1])
+    assert (test["step"][:: domain.horizon] == 0).all()
+
+
+# -- the aggregates against known answers ----------------------------------------------------------
+
+
+def test_the_fixed_effects_slope_recovers_a_known_power_law_per_group():
+    x = np.log(np.array([100.0, 1000.0, 10000.0] * 2))
+    groups = np.array([0, 0, 0, 1, 1, 1])
+    y = 1.5 * x + np.array([0.0, 0.0, 0.0, 4.0, 4.0, 4.0])  # another intercept per group
+    weights = np.stack([np.ones(6), np.array([2.0, 0, 1, 1, 1, 3])])
+    np.testing.assert_allclose(fixed_effects_slope(x, y, groups, weights), [1.5, 1.5])
+    # No variation of x within any group: undefined, not zero.
+    assert np.isnan(fixed_effects_slope(x, y, groups, np.array([1.0, 0, 0, 1, 0, 0])))
+
+
+def test_the_slopes_and_the_claim_are_those_of_tables_built_by_hand():
+    rows, accuracy = [], []
+    for seed in range(4):
+        for n in (100, 1000):
+            for k, dim in ((1, 2), (5, 18)):
+                for family, exponent in (("exact_gp", 3.0), ("bbb", 1.0)):
+                    rows.append(
+                        {
+                            "domain": "SlidingBlock",
+                            "family": family,
+                            "model": family,
+                            "seed_index": seed,
+                            "num_windows": n,
+                            "window": k,
+                            "input_dim": dim,
+                            "fit_time_s": 1e-6 * n**exponent * dim,
+                            "latency_single_ms": 0.1 * dim**0.5,
+                            "latency_batch_ms": 0.2 * dim**0.5,
+                        }
+                    )
+                    for context in ("a", "b"):
+                        # The GP's error grows tenfold per step of k, the BNN's stays.
+                        error = 10.0 ** (k - 6 if family == "exact_gp" else -3)
+                        accuracy.append(
+                            {
+                                "domain": "SlidingBlock",
+                                "family": family,
+                                "model": family,
+                                "seed_index": seed,
+                                "num_windows": n,
+                                "window": k,
+                                "input_dim": dim,
+                                "context_id": context,
+                                "visited_mse": error * (1 + 0.1 * seed),
+                                "heldout_mse": error,
+                            }
+                        )
+    slopes = slopes_table(pd.DataFrame(rows), num_resamples=50, confidence_level=0.9, seed=0)
+    slope = slopes.set_index(["family", "measure", "variable"])["slope"]
+    assert slope[("exact_gp", "fit_time_s", "num_windows")] == pytest.approx(3.0)
+    assert slope[("bbb", "fit_time_s", "num_windows")] == pytest.approx(1.0)
+    assert slope[("bbb", "fit_time_s", "input_dim")] == pytest.approx(1.0)
+    assert slope[("bbb", "latency_single_ms", "input_dim")] == pytest.approx(0.5)
+    claim = gp_vs_bnn_table(
+        pd.DataFrame(accuracy),
+        gp_family="exact_gp",
+        bnn_family="bbb",
+        num_resamples=50,
+        confidence_level=0.9,
+        seed=0,
+    ).set_index(["num_windows", "evaluation", "window"])
+    assert claim.loc[(100, "heldout", 1), "difference"] == pytest.approx(-2.0)
+    assert claim.loc[(100, "heldout", 5), "difference"] == pytest.approx(2.0)
+    change = claim.loc[(100, "visited", 0)]
+    assert change["difference"] == pytest.approx(4.0)
+    assert change["difference_low"] == pytest.approx(4.0)  # the same change in every seed
+    assert change["num_seeds"] == 4 and change["num_contexts"] == 2
+
+
+# -- the config ---------------------------------------------------------------------------------
+
+
+def test_every_profile_resolves_and_the_paper_profile_spans_the_issues_grid():
+    paper = config_with(profile="paper")
+    assert paper.num_seeds >= 5 and len(paper.domains) == 4
+    assert paper.sliding_block.windows == (1, 2, 5, 10) and paper.swimmer.windows == (1, 2, 5)
+    for domain in paper.domains:
+        section = paper.section(domain)
+        assert max(section.num_windows) > section.exact_gp_max_points >= min(section.num_windows)
+    default = config_with(profile="default")
+    assert max(default.sliding_block.num_windows) <= default.sliding_block.exact_gp_max_points
+
+
+@pytest.mark.parametrize(
+    ("sets", "message"),
+    [
+        ((("gp_kernels", ["rbf"]),), "must hold as many candidates"),
+        ((("gp_kernels", ["rbf", "cosine"]),), "gp_kernels"),
+        ((("sliding_block.windows", [1, 1]),), "must not repeat"),
+        ((("sliding_block.num_windows", [0]),), "num_windows"),
+        ((("claim_bnn_family", "exact_gp"),), "claim_bnn_family"),
+    ],
+)
+def test_bad_settings_are_refused_in_one_line(sets, message):
+    with pytest.raises(ConfigError, match=message) as error:
+        config_with(*sets)
+    assert "\n" not in str(error.value)
