@@ -20,6 +20,10 @@ STUDIES: dict[str, tuple[str, str]] = {
         "studies.uncertainty_reward",
         "does uncertainty predict reward? sigma_d against r_d, failure detection, calibration",
     ),
+    "query_efficiency": (
+        "studies.query_efficiency",
+        "how many demonstrations the gate saves against every baseline; a conformal gate",
+    ),
     "scaling": (
         "studies.scaling",
         "GP against BNN as k and n grow, measured fairly: accuracy, fit time, memory, latency",
