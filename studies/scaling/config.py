@@ -99,6 +99,10 @@ class ScalingDomainSettings:
     """Episodes per evaluation context the fitted policy acts in (its predictive mean), beside
     the context's expert on the same start states."""
 
+    max_heldout_windows: int = 200
+    """Held-out windows per evaluation context scored (a seeded subset, the same for every family
+    of a seed, when the test episodes hold more)."""
+
     max_visited_states: int = 200
     """Visited states per evaluation context scored against the expert (a seeded subset when the
     episodes visited more)."""
@@ -182,6 +186,7 @@ class ScalingDomainSettings:
             ("num_validation_episodes", 1),
             ("num_test_episodes", 1),
             ("num_eval_episodes", 1),
+            ("max_heldout_windows", 1),
             ("max_visited_states", 1),
             ("num_samples", 2),
             ("bnn_epochs", 1),
@@ -416,6 +421,11 @@ PROFILES: dict[str, dict] = {
         },
         "furuta": {
             "windows": [1, 2, 5],
+            # Five of the seven tips, and fewer states scored: 400-step episodes, and an exact
+            # GP's predictive variance costs n^2 per window scored.
+            "eval_labels": ["0", "2", "3", "4", "6"],
+            "max_heldout_windows": 150,
+            "max_visited_states": 150,
             "bnn_epochs": 30,
             "thakur2019_epochs": 25,
             "ensemble_steps": 600,

@@ -498,8 +498,9 @@ def run_trial(config: ScalingConfig, key: dict, context: TrialContext) -> TrialO
 
     # -- held-out expert episodes of every evaluation context ----------------------------------
     test_seed = derive_seed(config.seed, "test", domain_name, seed_index)
-    held_out = [
-        expert_windows(
+    held_out = []
+    for c in contexts:
+        episodes_of_c = expert_windows(
             domain,
             c,
             section,
@@ -508,8 +509,13 @@ def run_trial(config: ScalingConfig, key: dict, context: TrialContext) -> TrialO
             seed=test_seed,
             cache=cache,
         )
-        for c in contexts
-    ]
+        # The subset depends on the seed and the context alone: every family and every k of a
+        # seed is scored at the same (episode, step) windows.
+        count = len(episodes_of_c["inputs"])
+        subset = np.random.default_rng(
+            derive_seed(config.seed, "test_subset", domain_name, seed_index, c.id)
+        ).choice(count, size=min(section.max_heldout_windows, count), replace=False)
+        held_out.append({name: values[np.sort(subset)] for name, values in episodes_of_c.items()})
     held_scores = score_predictive(
         policy,
         np.concatenate([h["inputs"] for h in held_out]),
