@@ -75,6 +75,7 @@ class TrialPayload:
     wall_time_s: float
     worker_peak_rss_mb: float
     worker_pid: int
+    cpu_time_s: float = 0.0
     cache_hits: int = 0
     cache_misses: int = 0
     error: str | None = None
@@ -125,7 +126,7 @@ def _checked_tables(study: Any, task: TrialTask, output: Any) -> dict[str, pd.Da
 def execute_trial(task: TrialTask) -> TrialPayload:
     """Run one trial (in whatever process the engine chose); never raises for a trial's error."""
     limit_threads()
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     cache = ContentCache(task.cache_dir) if task.cache_dir else None
     try:
         study = get_study(task.study)
@@ -144,6 +145,9 @@ def execute_trial(task: TrialTask) -> TrialPayload:
         tables=tables,
         artifacts=artifacts,
         wall_time_s=time.perf_counter() - start,
+        # One thread per worker (limit_threads), so on an idle core CPU time is the wall time;
+        # on a loaded machine it stays near what the trial costs while the wall time grows.
+        cpu_time_s=time.process_time() - cpu_start,
         worker_peak_rss_mb=peak_rss_mb(),
         worker_pid=os.getpid(),
         cache_hits=cache.hits if cache else 0,

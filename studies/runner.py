@@ -271,6 +271,7 @@ class _Sitting:
             "key": task.key,
             "seed": task.seed,
             "wall_time_s": round(payload.wall_time_s, 6),
+            "cpu_time_s": round(payload.cpu_time_s, 6),
             "worker_peak_rss_mb": round(payload.worker_peak_rss_mb, 1),
             "worker_pid": payload.worker_pid,
             "cache_hits": payload.cache_hits,
@@ -358,7 +359,7 @@ class _Sitting:
             record = self.store.read_trial(tid)
             records[tid] = {
                 k: record.get(k)
-                for k in ("seed", "wall_time_s", "worker_peak_rss_mb", "git_commit")
+                for k in ("seed", "wall_time_s", "cpu_time_s", "worker_peak_rss_mb", "git_commit")
             }
         tables = {
             name: _concat(frames, self.study.schema(name).keys)

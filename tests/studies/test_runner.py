@@ -86,6 +86,8 @@ def test_smoke_run_through_the_cli_writes_manifest_tables_and_trials(smoke_run):
     assert len(manifest["trial_records"]) == 8
     for record in manifest["trial_records"].values():
         assert record["wall_time_s"] >= 0 and record["worker_peak_rss_mb"] > 0
+        # A worker's CPU time can exceed its wall time only by the clocks' resolution.
+        assert 0 < record["cpu_time_s"] <= record["wall_time_s"] + 0.05
     assert "only grows" in manifest["memory_note"]
     for name in ("estimates", "matched", "summary"):
         assert (smoke_run / "tables" / f"{name}.parquet").is_file()
