@@ -406,31 +406,32 @@ PROFILES: dict[str, dict] = {
         "latency_repeats": 3,
         "bootstrap_resamples": 50,
     },
-    # The README's run: minutes on 2 cores. n up to the exact GP's practical 2,000; budgets a
-    # little below the uncertainty study's so that 2 candidates x 6 families x 3 seeds fit; the
-    # Furuta pendulum (400-step episodes) at k = 1, 2, 5.
+    # The README's run: minutes on 2 cores. The sliding block at n up to the exact GP's
+    # practical 2,000; budgets a little below the uncertainty study's so that 2 candidates x 6
+    # families x 3 seeds fit. The Furuta pendulum (400-step episodes: every scored state and an
+    # exact GP at 2,000 windows cost most there) at k = 1, 2, 5, n up to 1,000, three of its tips.
     "default": {
         "num_seeds": 3,
         "domains": ["SlidingBlock", "Furuta"],
         "sliding_block": {
             "bnn_epochs": 60,
             "thakur2019_epochs": 25,
-            "ensemble_steps": 500,
+            "ensemble_steps": 300,
             "exact_gp_steps": 15,
-            "sparse_gp_steps": 150,
+            "sparse_gp_steps": 100,
         },
         "furuta": {
             "windows": [1, 2, 5],
-            # Five of the seven tips, and fewer states scored: 400-step episodes, and an exact
-            # GP's predictive variance costs n^2 per window scored.
-            "eval_labels": ["0", "2", "3", "4", "6"],
-            "max_heldout_windows": 150,
-            "max_visited_states": 150,
+            "num_windows": [200, 1000],
+            "eval_labels": ["0", "3", "6"],
+            "num_test_episodes": 1,
+            "max_heldout_windows": 100,
+            "max_visited_states": 100,
             "bnn_epochs": 30,
-            "thakur2019_epochs": 25,
-            "ensemble_steps": 600,
+            "thakur2019_epochs": 15,
+            "ensemble_steps": 300,
             "exact_gp_steps": 15,
-            "sparse_gp_steps": 200,
+            "sparse_gp_steps": 100,
         },
         "latency_repeats": 20,
     },

@@ -271,3 +271,32 @@ def test_bad_settings_are_refused_in_one_line(sets, message):
     with pytest.raises(ConfigError, match=message) as error:
         config_with(*sets)
     assert "\n" not in str(error.value)
+
+
+# -- the report --------------------------------------------------------------------------------
+
+
+def test_the_report_shows_the_claim_the_costs_and_the_fairness_with_the_tables_numbers(smoke):
+    from studies.reports.sections import study_headline
+
+    page = smoke.path / "report" / "index.html"
+    text = " ".join(page.read_text(encoding="utf-8").split())
+    for words in (
+        "GP against BNN as the window grows",
+        "Cost as n and the input dimension grow",
+        "How the comparison was kept fair",
+        "Same normalisation",
+        "kernels rbf, matern52",
+        "exact GP is exact up to 100 windows",
+    ):
+        assert words in text, words
+    figures = {p.name for p in (smoke.path / "report" / "figures").glob("*.png")}
+    for stem in ("fig2-slidingblock", "error-by-dimension", "cost-by-n", "cost-by-dimension"):
+        assert any(stem in name for name in figures), (stem, figures)
+    # The headline is the claim's change row at the largest n the exact GP still fits exactly.
+    (statistic,) = study_headline(smoke)
+    claim = smoke.tables["gp_vs_bnn"]
+    row = claim[(claim["window"] == 0) & (claim["evaluation"] == "visited")]
+    row = row[row["num_windows"] <= SMOKE.sliding_block.exact_gp_max_points].iloc[-1]
+    assert statistic.value == pytest.approx(row["difference"])
+    assert "k = 1 to k = 2" in statistic.label and "n = 60" in statistic.label

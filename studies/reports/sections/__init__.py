@@ -27,6 +27,7 @@ __all__ = ["SECTION_MODULES", "study_headline", "study_sections"]
 
 SECTION_MODULES: dict[str, str] = {
     "toy": "studies.reports.sections.toy",
+    "scaling": "studies.reports.sections.scaling",
     "uncertainty_reward": "studies.reports.sections.uncertainty_reward",
 }
 """``{study name: module}`` of every study that has its own report sections."""
