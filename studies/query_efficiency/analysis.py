@@ -90,18 +90,12 @@ def _ci(name: str, values: tuple[float, float, float]) -> dict[str, float]:
 def paired_table(runs: pd.DataFrame, *, level: float) -> pd.DataFrame:
     """Every learning gate against naive, paired by (protocol, ordering, seed)."""
     runs = _with_kind(runs)
-    naive = runs[runs["gate"] == "naive"].set_index(
-        ["domain", "protocol", "ordering", "seed_index"]
-    )
+    pair = ["domain", "protocol", "ordering", "seed_index"]
+    naive = runs[runs["gate"] == "naive"][[*pair, *PAIRED_METRICS]]
     rows = []
     others = runs[~runs["gate"].isin(["naive", "random_actions"])]
     for key, frame in others.groupby(GROUP, sort=True):
-        joined = frame.join(
-            naive,
-            on=["domain", "protocol", "ordering", "seed_index"],
-            rsuffix="_naive",
-            how="inner",
-        )
+        joined = frame.merge(naive, on=pair, suffixes=("", "_naive"), how="inner")
         for metric in PAIRED_METRICS:
             pairs = joined[[metric, f"{metric}_naive"]].astype(float).dropna()
             d = (pairs[metric] - pairs[f"{metric}_naive"]).to_numpy()

@@ -98,8 +98,10 @@ class DomainSettings:
     quantile_rates: tuple[float, ...] = (0.05,)
     """The quantile gate's target rates (an axis)."""
 
-    num_calibration_episodes: int = 10
-    """The conformal gate's fresh calibration episodes per trained context after every fit."""
+    num_calibration_episodes: int = 20
+    """The conformal gate's fresh calibration episodes per trained context after every fit
+    (alpha = 0.05 needs 19 pooled episodes for a finite threshold: with fewer, the gate never
+    fires)."""
 
     max_requests_per_context: int = 3
     """Paper protocol: requests at one position at most (a context that never becomes confident
@@ -419,26 +421,18 @@ PROFILES: dict[str, dict] = {
             "thakur2019_epochs": 1,
         },
     },
-    # The README's numbers: the sliding block and the Furuta pendulum, the proof-of-concept
-    # sequences and one random ordering of four masses per seed, five seeds, the paper protocol;
-    # the oracle and the rest of the grids are left to the paper profile (cost).
+    # The README's numbers: the sliding block and the Furuta pendulum on their proof-of-concept
+    # sequences, five seeds, the paper protocol, the detector, the conformal gate at three alphas
+    # and the baselines without which they cannot be read (naive, random actions, one random
+    # schedule per run). The quantile gate, the oracle, random orderings and the thakur2019-code
+    # protocol are in the smoke and paper profiles: the 2-core machine this was written on could
+    # not run them within the few minutes the default profile is for.
     "default": {
         "num_seeds": 5,
         "domains": ["SlidingBlock", "Furuta"],
-        "gates": [
-            "detector",
-            "conformal",
-            "quantile",
-            "naive",
-            "random_actions",
-            "random_requests",
-        ],
-        "random_schedules_short": 2,
-        "sliding_block": {
-            "ordering_contexts": ["5", "40", "65", "100"],
-            "grid_c": [3.0],
-            "grid_m": [5],
-        },
+        "gates": ["detector", "conformal", "naive", "random_actions", "random_requests"],
+        "random_schedules_short": 1,
+        "sliding_block": {"num_orderings": 0},
     },
     # The reproduction: all four domains with the original's MuJoCo settings, both protocols,
     # one ordering of contexts 0..9 per seed (five, as the original's five runs) with the

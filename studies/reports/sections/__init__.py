@@ -26,6 +26,7 @@ from studies.store import RunResult
 __all__ = ["SECTION_MODULES", "study_headline", "study_sections"]
 
 SECTION_MODULES: dict[str, str] = {
+    "query_efficiency": "studies.reports.sections.query_efficiency",
     "toy": "studies.reports.sections.toy",
     "scaling": "studies.reports.sections.scaling",
     "uncertainty_reward": "studies.reports.sections.uncertainty_reward",

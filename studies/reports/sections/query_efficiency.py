@@ -1,0 +1,384 @@
+"""The query-efficiency study's report: the paper's Fig. 4 (summed reward after two requests,
+active against naive) and Fig. 5 (requests against summed reward per gate setting), the probes'
+uncertainty traces with their thresholds, the conformal gate's false-alarm rate against alpha,
+and the paper's numbers beside this run's.
+
+Every number shown comes from the run's tables (``runs``, ``traces``, ``paired``, ``detection``,
+``proof_of_concept``); the prose counts from them, so a run that contradicts the paper says so.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from studies.query_efficiency.analysis import t_interval
+from studies.reports.figures import new_figure
+from studies.reports.model import Figure, Section, Statistic, Table
+from studies.store import RunResult
+
+PAPER_NUMBERS = pd.DataFrame(
+    [
+        ("HalfCheetah", "summed reward after two requests, active (BBB)", "≈46,700"),
+        ("HalfCheetah", "summed reward after two requests, naive", "≈32,000"),
+        ("Swimmer", "summed reward after two requests, active (BBB)", "≈3,050"),
+        ("Swimmer", "summed reward after two requests, naive", "≈1,130"),
+        ("HalfCheetah", "mean requests of 10, random orders, per (c, m)", "2.0 to 4.6"),
+        ("Swimmer", "mean requests of 10, random orders, per (c, m)", "5.2 to 6.0"),
+    ],
+    columns=["domain", "quantity", "paper (Thakur et al. 2019, Figs. 4 and 5, read from plots)"],
+)
+"""The paper's proof-of-concept and randomised-order numbers (the original's notebook outputs;
+``original-code-facts.md`` section 7.4 and 7.5)."""
+
+LEVEL_TEXT = "95 % t interval over seeds"
+
+
+def _table(run: RunResult, name: str) -> pd.DataFrame:
+    frame = run.tables.get(name)
+    return frame if frame is not None else pd.DataFrame()
+
+
+def _finite(value: object) -> float | None:
+    if value is None or value is pd.NA:
+        return None
+    number = float(value)
+    return number if math.isfinite(number) else None
+
+
+def _paired_row(run: RunResult, domain: str, gate: str, metric: str) -> pd.Series | None:
+    paired = _table(run, "paired")
+    if paired.empty:
+        return None
+    rows = paired[
+        (paired["domain"] == domain)
+        & (paired["gate"] == gate)
+        & (paired["protocol"] == "paper")
+        & (paired["ordering_kind"] == "poc")
+        & (paired["metric"] == metric)
+    ]
+    return None if rows.empty else rows.iloc[0]
+
+
+def headline(run: RunResult) -> list[Statistic]:
+    """Per domain: the detector's advantage over naive after two requests on the PoC sequence."""
+    out = []
+    for domain in run.manifest["config"]["domains"]:
+        row = _paired_row(run, domain, "detector", "reward_after_2")
+        if row is None or _finite(row["difference"]) is None:
+            continue
+        low, high = _finite(row["difference_low"]), _finite(row["difference_high"])
+        out.append(
+            Statistic(
+                f"{domain}: detector - naive, summed reward after two requests",
+                float(row["difference"]),
+                low if high is not None else None,
+                high if low is not None else None,
+                "reward",
+                f"{LEVEL_TEXT} ({int(row['num_pairs'])} paired seeds; exact sign-flip p = "
+                f"{float(row['sign_flip_p']):.3g})",
+            )
+        )
+    return out
+
+
+def _conformal_statistics(run: RunResult) -> list[Statistic]:
+    detection = _table(run, "detection")
+    if detection.empty:
+        return []
+    rows = detection[(detection["gate"] == "conformal") & (detection["ordering_kind"] == "poc")]
+    out = []
+    for row in rows.itertuples():
+        value = _finite(row.false_alarm_rate)
+        if value is None:
+            continue
+        low, high = _finite(row.false_alarm_rate_low), _finite(row.false_alarm_rate_high)
+        out.append(
+            Statistic(
+                f"{row.domain} ({row.protocol}): conformal false-alarm rate at alpha = "
+                f"{row.alpha:g}",
+                value,
+                low if high is not None else None,
+                high if low is not None else None,
+                "",
+                f"fresh episodes of trained contexts, final threshold; {LEVEL_TEXT} "
+                f"({int(row.num_runs)} runs)",
+            )
+        )
+    return out
+
+
+def _poc_prose(run: RunResult) -> list[str]:
+    poc = _table(run, "proof_of_concept")
+    if poc.empty:
+        return ["The proof_of_concept table is missing: the run is incomplete."]
+    lines = []
+    for row in poc[poc["gate"].isin(["detector", "conformal"])].itertuples():
+        lines.append(
+            f"{row.domain}, {row.protocol}, {row.gate} {row.setting}: first and third context "
+            f"requested first in {row.num_first_and_third} of {row.num_seeds} seeds, more summed "
+            f"reward than naive after two requests in {row.num_beats_naive}, both in "
+            f"{row.num_both} (the issue's check asks for both in at least 4 of 5: "
+            f"{'holds' if row.num_both >= 0.8 * row.num_seeds else 'does not hold'})."
+        )
+    return lines
+
+
+def _fig4(run: RunResult, runs: pd.DataFrame) -> Figure | None:
+    poc = runs[(runs["ordering"] == "poc") & (runs["protocol"] == "paper")]
+    domains = list(dict.fromkeys(poc["domain"]))
+    gates = [
+        g for g in ("detector", "conformal", "quantile", "naive", "oracle") if g in set(poc["gate"])
+    ]
+    if not domains or not gates:
+        return None
+    figure, axes = new_figure(4.2 * len(domains), 3.6, ncols=len(domains), squeeze=False)
+    for ax, domain in zip(axes[0], domains, strict=True):
+        frame = poc[(poc["domain"] == domain) & poc["gate"].isin(gates)].dropna(
+            subset=["reward_after_2"]
+        )
+        labels, means, errors = [], [], []
+        for (gate, setting), group in frame.groupby(["gate", "setting"], sort=False):
+            values = group["reward_after_2"].to_numpy(float)
+            mean, low, high = t_interval(values, 0.95)
+            labels.append(gate if setting == "-" else f"{gate}\n{setting}")
+            means.append(mean)
+            errors.append([mean - low, high - mean] if np.isfinite(low) else [0.0, 0.0])
+            ax.scatter([len(labels) - 1] * len(values), values, s=8, color="k", zorder=3)
+        positions = np.arange(len(labels))
+        ax.bar(positions, means, yerr=np.array(errors).T, capsize=3, color="#9ecae1")
+        ax.set_xticks(positions, labels, fontsize=7)
+        ax.set_title(domain)
+        ax.set_ylabel("summed reward after two requests")
+    return Figure(
+        "fig4-after-two-requests",
+        figure,
+        "The paper's Fig. 4 on the proof-of-concept sequences: the summed mean reward over the "
+        "evaluation contexts of the policy right after its second request, per gate (bars: mean "
+        "over seeds with a 95 % t interval; dots: seeds). Runs that made fewer than two requests "
+        "have no value and are left out.",
+    )
+
+
+def _fig5(run: RunResult, runs: pd.DataFrame) -> Figure | None:
+    frame = runs[runs["protocol"].isin(["paper", "-"]) | (runs["gate"] == "random_actions")]
+    domains = list(dict.fromkeys(frame["domain"]))
+    if not domains:
+        return None
+    figure, axes = new_figure(4.2 * len(domains), 3.6, ncols=len(domains), squeeze=False)
+    colours = {
+        "detector": "#1f77b4",
+        "conformal": "#2ca02c",
+        "quantile": "#9467bd",
+        "naive": "#d62728",
+        "oracle": "#8c564b",
+        "random_actions": "#7f7f7f",
+        "random_requests": "#ff7f0e",
+    }
+    for ax, domain in zip(axes[0], domains, strict=True):
+        d = frame[frame["domain"] == domain]
+        for (gate, _), group in d.groupby(["gate", "setting"], sort=True):
+            ax.scatter(
+                group["num_requests"].mean(),
+                group["reward_final"].mean(),
+                color=colours.get(gate, "k"),
+                s=30 if gate != "random_requests" else 12,
+                label=gate,
+            )
+        handles, names = ax.get_legend_handles_labels()
+        unique = dict(zip(names, handles, strict=True))
+        ax.legend(unique.values(), unique.keys(), fontsize=7)
+        ax.set_title(domain)
+        ax.set_xlabel("requests (mean over seeds and orderings)")
+        ax.set_ylabel("final summed reward")
+    return Figure(
+        "fig5-requests-against-reward",
+        figure,
+        "The paper's Fig. 5: for every gate setting the mean number of requests against the "
+        "mean final summed reward (all orderings and seeds of the paper protocol); random "
+        "actions sit at zero requests, naive at one per position, each random-request schedule "
+        "beside the active run whose budget it matched.",
+    )
+
+
+def _traces_figure(run: RunResult) -> Figure | None:
+    traces = _table(run, "traces")
+    if traces.empty:
+        return None
+    traces = traces[(traces["seed_index"] == 0) & (traces["protocol"] == "paper")]
+    gates = [g for g in ("detector", "conformal") if g in set(traces["gate"])]
+    domains = list(dict.fromkeys(traces["domain"]))
+    if not gates or not domains:
+        return None
+    figure, axes = new_figure(
+        4.2 * len(domains), 2.8 * len(gates), nrows=len(gates), ncols=len(domains), squeeze=False
+    )
+    for i, gate in enumerate(gates):
+        for j, domain in enumerate(domains):
+            ax = axes[i][j]
+            frame = traces[(traces["gate"] == gate) & (traces["domain"] == domain)]
+            setting = sorted(set(frame["setting"]))[0] if len(frame) else ""
+            frame = frame[frame["setting"] == setting]
+            for _, v in frame.groupby("visit_index"):
+                line = ax.plot(
+                    v["step"], v["smoothed"], lw=1, label=f"pos {v['position'].iloc[0]}"
+                )[0]
+                ax.hlines(
+                    v["threshold"].iloc[0],
+                    0,
+                    v["step"].max(),
+                    colors=line.get_color(),
+                    lw=0.8,
+                    linestyles="--",
+                )
+                fired = v[v["fired_here"]]
+                ax.scatter(fired["step"], fired["smoothed"], marker="x", color="red", zorder=3)
+            ax.set_title(f"{domain}: {gate} {setting}, seed 0", fontsize=9)
+            ax.set_xlabel("probe step")
+            ax.set_ylabel("smoothed sigma_t")
+            if len(frame):
+                ax.legend(fontsize=6)
+    return Figure(
+        "uncertainty-traces",
+        figure,
+        "The probes of seed 0 on the proof-of-concept sequences: the smoothed sigma_t of every "
+        "probe (one line per visit, by position), its threshold in force (dashed, same colour: "
+        "c * Omega for the detector, the conformal quantile for the conformal gate) and the step "
+        "where the gate fired and requested (red cross).",
+    )
+
+
+def _far_figure(run: RunResult) -> Figure | None:
+    detection = _table(run, "detection")
+    if detection.empty:
+        return None
+    rows = detection[(detection["gate"] == "conformal") & detection["false_alarm_rate"].notna()]
+    if rows.empty:
+        return None
+    figure, ax = new_figure(4.5, 3.6)
+    for (domain, protocol), group in rows.groupby(["domain", "protocol"]):
+        group = group.sort_values("alpha")
+        err = np.vstack(
+            [
+                group["false_alarm_rate"]
+                - group["false_alarm_rate_low"].fillna(group["false_alarm_rate"]),
+                group["false_alarm_rate_high"].fillna(group["false_alarm_rate"])
+                - group["false_alarm_rate"],
+            ]
+        )
+        ax.errorbar(
+            group["alpha"],
+            group["false_alarm_rate"],
+            yerr=err,
+            marker="o",
+            capsize=3,
+            label=f"{domain} ({protocol}, {group['ordering_kind'].iloc[0]})",
+        )
+    top = float(rows["alpha"].max()) * 1.3
+    ax.plot([0, top], [0, top], color="k", lw=0.8, ls="--", label="rate = alpha")
+    ax.set_xlabel("alpha")
+    ax.set_ylabel("false-alarm rate on trained contexts")
+    ax.legend(fontsize=7)
+    return Figure(
+        "conformal-false-alarms",
+        figure,
+        "The conformal gate's measured false-alarm rate: the fraction of fresh episodes of the "
+        "trained contexts that its final threshold flags, mean over runs with a 95 % t interval, "
+        "against alpha. The guarantee is that it lies at or below the diagonal (within the "
+        "interval).",
+    )
+
+
+def _comparison_table(run: RunResult, runs: pd.DataFrame) -> pd.DataFrame:
+    ours = []
+    for row in PAPER_NUMBERS.itertuples(index=False):
+        domain, quantity = row[0], row[1]
+        d = runs[(runs["domain"] == domain) & (runs["protocol"] == "paper")]
+        value = "not run"
+        if len(d):
+            if "active" in quantity:
+                sel = d[(d["gate"] == "detector") & (d["ordering"] == "poc")]["reward_after_2"]
+                value = f"{sel.mean():,.0f}" if sel.notna().any() else "n/a"
+            elif "naive" in quantity:
+                sel = d[(d["gate"] == "naive") & (d["ordering"] == "poc")]["reward_after_2"]
+                value = f"{sel.mean():,.0f}" if sel.notna().any() else "n/a"
+            else:
+                sel = d[(d["gate"] == "detector") & (d["ordering"] != "poc")]
+                if len(sel):
+                    means = sel.groupby("setting")["num_requests"].mean()
+                    value = f"{means.min():.1f} to {means.max():.1f}"
+        ours.append(value)
+    table = PAPER_NUMBERS.copy()
+    table["this run"] = ours
+    return table
+
+
+def sections(run: RunResult) -> list[Section]:
+    runs = _table(run, "runs")
+    notes = []
+    if not {"paired", "detection", "proof_of_concept"} <= set(run.tables):
+        notes.append("The aggregate tables are missing: the run is incomplete or has failures.")
+    if runs.empty:
+        return [Section("Query efficiency", notes=("The runs table is missing.", *notes))]
+    config = run.manifest["config"]
+    asked = (
+        f"Domains {', '.join(config['domains'])}; protocols {', '.join(config['protocols'])}; "
+        f"gates {', '.join(config['gates'])}; {config['num_seeds']} seeds, each with its own "
+        "orderings, demonstrations, fit seeds and evaluation starts, shared by every gate (so "
+        "the comparisons are paired). A request is 'needed' when the policy in force was below "
+        "the oracle's bar on that context; the expert-normalised score clips (r - r_random) / "
+        "(r_expert - r_random) to [0, 1] per context and averages over contexts."
+    )
+    figures = [
+        f
+        for f in (
+            _fig4(run, runs),
+            _fig5(run, runs),
+            _traces_figure(run),
+            _far_figure(run),
+        )
+        if f is not None
+    ]
+    tables = [
+        Table(
+            "Against the paper",
+            _comparison_table(run, runs),
+            "The paper's numbers (MuJoCo, the original's BBB and seeds) beside this run's "
+            "means. Differences where known: the original's demonstrators, its 10001 training "
+            "epochs, unseeded validation and the one-probe protocol; a domain this run did not "
+            "include says 'not run'.",
+        )
+    ]
+    for name, caption in (
+        ("proof_of_concept", "The proof-of-concept outcome counted over seeds."),
+        ("detection", "Requests against 'needed', false alarms on trained contexts."),
+    ):
+        frame = _table(run, name)
+        if not frame.empty:
+            tables.append(Table(name, frame, caption))
+    paired = _table(run, "paired")
+    if not paired.empty:
+        tables.append(
+            Table(
+                "paired (summed reward after two requests and at the end)",
+                paired[
+                    paired["metric"].isin(
+                        ["reward_after_2", "reward_final", "labels_fraction_of_naive"]
+                    )
+                ],
+                "Each gate against naive, paired by seed and ordering: mean difference with a 95 % "
+                "t interval and the exact sign-flip p-value.",
+            )
+        )
+    return [
+        Section(
+            "Query efficiency",
+            prose=(asked, *_poc_prose(run)),
+            statistics=tuple(headline(run) + _conformal_statistics(run)),
+            tables=tuple(tables),
+            figures=tuple(figures),
+            notes=tuple(notes),
+        )
+    ]

@@ -1,0 +1,193 @@
+"""The query-efficiency study: its smoke profile through the runner (schema, finite values, one
+row per key, the bookkeeping between tables), the replay against live runs, the conformal gate's
+false-alarm rate on trained contexts, and the proof-of-concept outcome over seeds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.stats
+
+from studies.config import ConfigError, resolve_config
+from studies.query_efficiency.analysis import sign_flip_p, t_interval
+from studies.query_efficiency.trial import run_learner_trial
+from studies.registry import get_study
+from studies.runner import run_study
+from studies.store import load_run
+from studies.study import TrialContext
+
+STUDY = get_study("query_efficiency")
+SMOKE = resolve_config(STUDY.config_class, profile=STUDY.profiles["smoke"])
+
+
+def config_with(*sets: tuple[str, object], profile: str = "smoke"):
+    return resolve_config(STUDY.config_class, profile=STUDY.profiles[profile], sets=list(sets))
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    root = tmp_path_factory.mktemp("query_efficiency")
+    summary = run_study(
+        STUDY, SMOKE, profile="smoke", out=root / "run", cache_dir=root / "cache", progress=False
+    )
+    assert summary.complete and not summary.failed, summary.line()
+    return load_run(root / "run")
+
+
+@pytest.mark.slow
+def test_the_smoke_profile_writes_every_table_one_row_per_key(smoke):
+    assert set(smoke.tables) == {s.name for s in STUDY.schemas}
+    for schema in STUDY.schemas:
+        frame = smoke.tables[schema.name]
+        assert len(frame), schema.name
+        schema.validate(frame)  # dtypes, no NaN or inf where a column forbids it
+        assert not frame.duplicated(list(schema.keys)).any(), schema.name
+    runs = smoke.tables["runs"]
+    assert set(runs["gate"]) == set(SMOKE.gates)
+    assert set(runs["protocol"]) == set(SMOKE.protocols)
+
+
+@pytest.mark.slow
+def test_the_tables_agree_with_each_other(smoke):
+    runs, requests, rewards = (smoke.tables[n] for n in ("runs", "requests", "rewards"))
+    keys = ["domain", "protocol", "gate", "setting", "ordering", "seed_index"]
+    counted = requests.groupby(keys).size().rename("n")
+    joined = runs.join(counted, on=keys)
+    assert (joined["n"].fillna(0).astype(int) == joined["num_requests"]).all()
+    assert (rewards.groupby(keys).size().reindex(counted.index) == counted).all()
+    # The naive learner requests every position once: its labels are what naive_labels counts.
+    naive = runs[runs["gate"] == "naive"]
+    assert (naive["labels_used"] == naive["naive_labels"]).all()
+    assert (naive["num_requests"] == naive["num_positions"]).all()
+    # Every random schedule has the budget of the active run it is matched to.
+    active = runs.set_index(keys)["num_requests"]
+    for row in runs[runs["gate"] == "random_requests"].itertuples():
+        gate, setting = row.matched_setting.split(":", 1)
+        key = (row.domain, row.protocol, gate, setting, row.ordering, row.seed_index)
+        assert row.num_requests == active[key]
+    # A request's reward gained is its after minus its before, and the next before is this after.
+    ordered = requests.sort_values([*keys, "request_index"])
+    np.testing.assert_allclose(
+        ordered["reward_gained"],
+        ordered["summed_reward_after"] - ordered["summed_reward_before"],
+    )
+    assert ordered.groupby(keys)["needed"].first().all()  # the first request always is
+
+
+@pytest.mark.slow
+def test_the_replay_of_a_runs_own_setting_is_exact(smoke):
+    replay = smoke.tables["replay"]
+    assert replay["is_replay"].all()
+    own = replay[replay["is_own_setting"]]
+    assert len(own) and own["exact"].all()
+    runs = smoke.tables["runs"].set_index(
+        ["domain", "protocol", "gate", "setting", "ordering", "seed_index"]
+    )
+    for row in own.itertuples():
+        key = (row.domain, row.protocol, row.gate, row.setting, row.ordering, row.seed_index)
+        assert row.replay_requested_positions == runs.loc[key, "requested_positions"]
+
+
+def test_replayed_grid_points_agree_with_live_runs_where_the_replay_is_exact():
+    # Live detector runs at other grid points: where the replay of the c = 3 run says "exact",
+    # the live run requests exactly there; where it diverged, the live run agrees up to the
+    # divergent decision (exact both ways, on one machine: the same seeds give the same traces).
+    config = config_with(("sliding_block.num_orderings", 0))
+    context = TrialContext(seed=0, upstream={}, cache=None)
+    key = {
+        "domain": "SlidingBlock",
+        "protocol": "paper",
+        "gate": "detector",
+        "setting": "c=3,m=5",
+        "ordering": "poc",
+        "seed_index": 0,
+    }
+    replay = run_learner_trial(config, key, context).tables["replay"]
+    checked = 0
+    for c, m in ((2.0, 5), (3.0, 1), (2.0, 1)):
+        row = replay[
+            (replay["replay_c"] == c) & (replay["replay_m"] == m) & (replay["replay_t_start"] == 3)
+        ]
+        row = row[row["replay_omega_rule"] == "mean"].iloc[0]
+        live = run_learner_trial(config, {**key, "setting": f"c={c:g},m={m}"}, context)
+        positions = live.tables["runs"]["requested_positions"].iloc[0].split(";")
+        replayed = row["replay_requested_positions"].split(";")
+        if row["exact"]:
+            assert positions == replayed
+            checked += 1
+        elif not row["censored"]:
+            where = row["divergence_position"]
+            assert [p for p in positions if int(p) <= where] == [
+                p for p in replayed if int(p) <= where
+            ]
+    assert checked >= 1
+
+
+@pytest.mark.parametrize(
+    ("domain", "alphas", "seeds"),
+    [("SlidingBlock", (0.05, 0.1, 0.2), 8), ("Furuta", (0.2,), 3)],
+)
+def test_the_conformal_gate_fires_on_trained_contexts_at_most_alpha_of_the_time(
+    domain, alphas, seeds
+):
+    # Each seed is one draw of the calibration episodes; its final threshold is scored on fresh
+    # episodes of the contexts it trained. The guarantee is on the mean over draws: the t
+    # interval of the per-run rates must reach down to alpha. The policies are the smoke
+    # profile's tiny ones (the guarantee needs exchangeability, not a good policy).
+    section = {"SlidingBlock": "sliding_block", "Furuta": "furuta"}[domain]
+    config = config_with(
+        ("domains", [domain]),
+        (f"{section}.alphas", list(alphas)),
+        (f"{section}.num_calibration_episodes", 20),
+        (f"{section}.num_false_alarm_episodes", 20 if domain == "SlidingBlock" else 8),
+    )
+    context = TrialContext(seed=0, upstream={}, cache=None)
+    for alpha in alphas:
+        rates = []
+        for seed_index in range(seeds):
+            key = {
+                "domain": domain,
+                "protocol": "paper",
+                "gate": "conformal",
+                "setting": f"alpha={alpha:g}",
+                "ordering": "poc",
+                "seed_index": seed_index,
+            }
+            runs = run_learner_trial(config, key, context).tables["runs"]
+            assert np.isfinite(runs["final_threshold"].iloc[0])
+            rates.append(float(runs["false_alarm_rate"].iloc[0]))
+        mean, low, _ = t_interval(np.array(rates), 0.95)
+        assert (low if np.isfinite(low) else mean) <= alpha, (alpha, rates)
+
+
+def test_sign_flip_p_is_exact_on_small_samples():
+    # All 2^3 sign patterns of (1, 2, 3): |mean| >= 2 only for all-plus and all-minus.
+    assert sign_flip_p(np.array([1.0, 2.0, 3.0])) == pytest.approx(2 / 8)
+    d = np.random.default_rng(0).normal(0.3, 1.0, size=8)
+    p = scipy.stats.permutation_test(
+        (d,), np.mean, permutation_type="samples", n_resamples=np.inf
+    ).pvalue
+    assert sign_flip_p(d) == pytest.approx(p)
+
+
+def test_bad_settings_are_one_line_errors():
+    with pytest.raises(ConfigError, match="grid_c and grid_m"):
+        config_with(("sliding_block.grid_m", [5, 5]))
+    with pytest.raises(ConfigError, match="eval_labels must include"):
+        config_with(("sliding_block.eval_labels", ["5"]))
+    with pytest.raises(ConfigError, match="protocols"):
+        config_with(("protocols", ["other"]))
+
+
+def test_every_domain_and_the_paper_profile_resolve():
+    paper = config_with(profile="paper")
+    assert set(paper.domains) == {"SlidingBlock", "Furuta", "HalfCheetah", "Swimmer"}
+    assert paper.half_cheetah.poc_sequence == ("8", "3", "7") and paper.half_cheetah.poc_c == 7
+    assert paper.swimmer.poc_sequence == ("3", "4", "0") and paper.swimmer.poc_c == 20
+    assert list(zip(paper.swimmer.grid_c, paper.swimmer.grid_m, strict=True)) == [
+        (1.7, 200),
+        (1.7, 50),
+        (1.5, 100),
+        (1.2, 200),
+        (1.2, 50),
+    ]
