@@ -85,6 +85,21 @@ def ur_run(tmp_path_factory) -> Path:
     return root / "run"
 
 
+SCALING = get_study("scaling")
+
+
+@pytest.fixture(scope="module")
+def scaling_run(tmp_path_factory) -> Path:
+    """One smoke run of the scaling study; the runner writes its report."""
+    root = tmp_path_factory.mktemp("scaling")
+    config = resolve_config(SCALING.config_class, profile=SCALING.profiles["smoke"])
+    summary = run_study(
+        SCALING, config, profile="smoke", out=root / "run", cache_dir=root / "cache", progress=False
+    )
+    assert summary.complete and not summary.failed, summary.line()
+    return root / "run"
+
+
 class _Links(HTMLParser):
     """Every tag with its attributes, and the page's text."""
 
@@ -134,7 +149,7 @@ def _external(value: str) -> bool:
     return value.strip().lower().startswith(("http://", "https://", "//", "ftp://"))
 
 
-@pytest.mark.parametrize("which", ["smoke_run", "failed_run", "ur_run"])
+@pytest.mark.parametrize("which", ["smoke_run", "failed_run", "ur_run", "scaling_run"])
 def test_the_page_is_self_contained_and_its_local_links_resolve(which, request):
     run_dir = request.getfixturevalue(which)
     page = run_dir / "report" / "index.html"
@@ -378,7 +393,7 @@ def _screenshot_colours(png: bytes) -> tuple[int, float]:
     return len(counts), 1.0 - counts.max() / counts.sum()
 
 
-@pytest.mark.parametrize("which", ["smoke_run", "failed_run", "ur_run", "index"])
+@pytest.mark.parametrize("which", ["smoke_run", "failed_run", "ur_run", "scaling_run", "index"])
 def test_the_page_opens_in_headless_chromium(which, browser, request, smoke_run, failed_run):
     if which == "index":
         page = write_index(smoke_run.parent, smoke_run.parent.parent / "browser" / "index.html")
@@ -506,3 +521,29 @@ def test_the_uncertainty_reward_prose_counts_the_cells_from_the_tables(ur_run):
     ).dropna(subset=["sigma_d", "distance"])
     better = int((wide["distance"] > wide["sigma_d"]).sum())
     assert f"better than sigma_d (a higher ROC-AUC) in {better} of {len(wide)} cells" in text
+
+
+def test_the_uncertainty_reward_claims_quote_the_tables_and_judge_by_the_intervals(ur_run):
+    from studies.reports.claims import VERDICTS, claims_markdown, study_claims
+    from studies.store import load_run
+
+    run = load_run(ur_run)
+    pendulum, own_failure = study_claims(run)
+    assert pendulum.verdict in VERDICTS and own_failure.verdict in VERDICTS
+    correlation = run.tables["correlation"]
+    rows = correlation[
+        (correlation["domain"] == "Furuta")
+        & (correlation["family"] == "bbb")
+        & (correlation["target"] == "reward")
+    ]
+    assert len(rows) == 2
+    for _, row in rows.iterrows():
+        # The measured text quotes each cell's interval as the table holds it.
+        quoted = f"{row['spearman']:.2f} [{row['spearman_low']:.2f}, {row['spearman_high']:.2f}]"
+        assert quoted in pendulum.measured
+    below = (rows["spearman_high"] < 0).sum()
+    expected = "holds" if below == 2 else "partly holds" if below else "does not hold"
+    assert pendulum.verdict == expected
+    assert bool(pendulum.why) == (expected != "holds")
+    text = claims_markdown([run], base=ur_run.parent)
+    assert f"**{pendulum.verdict}**" in text and pendulum.measured in text
