@@ -4,9 +4,9 @@
 uses; each name lives in the module of its idea:
 
 * :mod:`lfd.learner`: :func:`run_learner`, the loop of the paper's Algorithm 1 and its baselines;
-* :mod:`lfd.gates`: when to request (:class:`DetectorGate`, :class:`AlwaysGate`,
-  :class:`ScheduleGate`, :class:`OracleGate`) and the random-request budgets
-  (:func:`random_request_positions`, :func:`matching_random_schedule`);
+* :mod:`lfd.gates`: when to request (:class:`DetectorGate`, :class:`ConformalGate`,
+  :class:`QuantileGate`, :class:`AlwaysGate`, :class:`ScheduleGate`, :class:`OracleGate`) and
+  the random-request budgets (:func:`random_request_positions`, :func:`matching_random_schedule`);
 * :mod:`lfd.config`: :class:`ActiveLearnerConfig`, the settings every learner shares;
 * :mod:`lfd.results`: :class:`LearnerResult`, what a run produced;
 * :mod:`lfd.evaluation`: the policy as an env callable (:func:`make_policy_fn`), seeded
@@ -29,8 +29,10 @@ from lfd.evaluation import (
 )
 from lfd.gates import (
     AlwaysGate,
+    ConformalGate,
     DetectorGate,
     OracleGate,
+    QuantileGate,
     ScheduleGate,
     matching_random_schedule,
     random_request_positions,
@@ -42,9 +44,11 @@ from lfd.seeds import derive_seed
 __all__ = [
     "ActiveLearnerConfig",
     "AlwaysGate",
+    "ConformalGate",
     "DetectorGate",
     "LearnerResult",
     "OracleGate",
+    "QuantileGate",
     "ScheduleGate",
     "derive_seed",
     "evaluate_policy",

@@ -191,3 +191,34 @@ def test_every_domain_and_the_paper_profile_resolve():
         (1.2, 200),
         (1.2, 50),
     ]
+
+
+@pytest.mark.slow
+def test_the_report_has_its_figures_and_its_headline_equals_the_paired_table(smoke):
+    from studies.reports.sections.query_efficiency import headline
+
+    page = smoke.path / "report" / "index.html"
+    text = page.read_text(encoding="utf-8")
+    assert "Query efficiency" in text and "Against the paper" in text
+    for stem in (
+        "fig4-after-two-requests",
+        "fig5-requests-against-reward",
+        "uncertainty-traces",
+        "conformal-false-alarms",
+    ):
+        for suffix in ("png", "svg"):
+            path = smoke.path / "report" / "figures" / f"query-efficiency-{stem}.{suffix}"
+            assert path.is_file() and path.stat().st_size > 1000, path
+    paired = smoke.tables["paired"]
+    statistics = headline(smoke)
+    assert statistics
+    for statistic in statistics:
+        domain = statistic.label.split(":")[0]
+        row = paired[
+            (paired["domain"] == domain)
+            & (paired["gate"] == "detector")
+            & (paired["protocol"] == "paper")
+            & (paired["ordering_kind"] == "poc")
+            & (paired["metric"] == "reward_after_2")
+        ].iloc[0]
+        assert statistic.value == row["difference"]
