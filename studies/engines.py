@@ -80,6 +80,8 @@ class TrialPayload:
     cache_misses: int = 0
     error: str | None = None
     traceback: str | None = None
+    lost: bool = False
+    """The engine lost the trial (its worker died), as opposed to the trial raising."""
 
 
 def limit_threads() -> None:
@@ -176,8 +178,32 @@ class Engine:
         done, _ = cf.wait(list(futures), return_when=cf.FIRST_COMPLETED)
         return set(done)
 
-    def result(self, future: Any) -> TrialPayload:
-        return future.result()
+    def result(self, future: Any, task: TrialTask) -> TrialPayload:
+        """The trial's payload; a trial whose worker died (killed, out of memory) or whose
+        result the engine lost is a failed trial with the reason, not an error of the run, so
+        the other trials go on and a rerun retries it."""
+        try:
+            return future.result()
+        except Exception as err:  # execute_trial never raises: this is the engine's failure
+            self._lost_worker()
+            return TrialPayload(
+                tid=task.tid,
+                ok=False,
+                tables={},
+                artifacts={},
+                wall_time_s=0.0,
+                worker_peak_rss_mb=0.0,
+                worker_pid=-1,
+                error=(
+                    f"the worker running this trial was lost ({type(err).__name__}: {err}); it "
+                    "was killed or ran out of memory, or the engine failed; rerun to retry"
+                ),
+                traceback="".join(traceback.format_exception(err)),
+                lost=True,
+            )
+
+    def _lost_worker(self) -> None:
+        """Called when a result was lost; an engine that must start afresh does it here."""
 
     def close(self, *, cancel: bool = False) -> None:
         """Release the workers (``cancel``: drop tasks not yet started)."""
@@ -217,15 +243,27 @@ class ProcessEngine(Engine):
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
-        self._pool = cf.ProcessPoolExecutor(
-            max_workers=workers,
+        self._pool = self._new_pool()
+        self._broken = False
+
+    def _new_pool(self) -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(
+            max_workers=self.workers,
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_init_worker,
             initargs=(os.getpid(),),
         )
 
     def submit(self, task: TrialTask) -> cf.Future:
+        if self._broken:
+            # A worker that dies breaks the whole pool (every pending future fails with it);
+            # the trials after it get a fresh one.
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool, self._broken = self._new_pool(), False
         return self._pool.submit(execute_trial, task)
+
+    def _lost_worker(self) -> None:
+        self._broken = True
 
     def close(self, *, cancel: bool = False) -> None:
         self._pool.shutdown(wait=not cancel, cancel_futures=cancel)

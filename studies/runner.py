@@ -290,20 +290,32 @@ class _Sitting:
     def _run_stage(self, stage_name: str, tasks: list[TrialTask]) -> None:
         in_flight: dict[Any, TrialTask] = {}
         queue = list(tasks)
-        while queue or in_flight:
-            while queue and len(in_flight) < self.engine.max_in_flight:
+        # A worker that dies takes every trial in flight on its pool with it, and nothing says
+        # which one killed it: the lost trials run again one at a time, so only a trial that
+        # is lost on its own is recorded as failed.
+        isolated: list[TrialTask] = []
+        retried: set[str] = set()
+        while queue or in_flight or isolated:
+            source = isolated if isolated else queue
+            limit = 1 if isolated else self.engine.max_in_flight
+            while source and len(in_flight) < limit:
                 if self.deadline is not None and time.monotonic() >= self.deadline:
                     self.stopped_early = True
-                    self.pending += len(queue)
+                    self.pending += len(queue) + len(isolated)
                     queue.clear()
+                    isolated.clear()
                     break
-                task = queue.pop(0)
+                task = source.pop(0)
                 in_flight[self.engine.submit(task)] = task
             if not in_flight:
                 break
             for future in self.engine.wait(in_flight):
                 task = in_flight.pop(future)
-                payload = self.engine.result(future)
+                payload = self.engine.result(future, task)
+                if payload.lost and task.tid not in retried:
+                    retried.add(task.tid)
+                    isolated.append(task)
+                    continue
                 self._record(payload, task)
                 self.ran += 1
                 self.progress.update(payload, running=len(in_flight))

@@ -14,6 +14,9 @@ are used. Stage ``matched``: a scrambled Halton estimate with exactly that many 
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
+import signal
 import time
 from collections.abc import Mapping
 
@@ -53,6 +56,11 @@ class ToyConfig:
     fail_seeds: tuple[int, ...] = ()
     """Seed indices whose ``estimate`` trial raises (for the runner's failure tests)."""
 
+    crash_seeds: tuple[int, ...] = ()
+    """Seed indices whose ``estimate`` trial kills its own process with SIGKILL, as the kernel's
+    out-of-memory killer would (for the runner's lost-worker tests; not in this process: a
+    serial run refuses it)."""
+
     sleep_s: float = 0.0
     """Seconds each ``estimate`` trial sleeps (for the runner's interruption tests)."""
 
@@ -86,6 +94,10 @@ def estimate_keys(config: ToyConfig, upstream: Mapping[str, pd.DataFrame]) -> li
 
 
 def run_estimate(config: ToyConfig, key: dict, context: TrialContext) -> TrialOutput:
+    if key["seed_index"] in config.crash_seeds:
+        if multiprocessing.parent_process() is None:
+            raise RuntimeError("crash_seeds would kill the runner itself: use --workers 2 or more")
+        os.kill(os.getpid(), signal.SIGKILL)
     if key["seed_index"] in config.fail_seeds:
         raise RuntimeError(f"seed index {key['seed_index']} is in fail_seeds")
     if config.sleep_s:

@@ -17,7 +17,7 @@ import pytest
 from studies.config import config_to_dict, resolve_config
 from studies.registry import STUDIES, get_study, list_studies
 from studies.runner import EXIT_FAILED, EXIT_INCOMPLETE, RunConflict, run_study
-from studies.store import RUN_FORMAT_VERSION, RunError, load_run
+from studies.store import RUN_FORMAT_VERSION, RunError, RunStore, load_run
 from studies.study import derive_trial_seed, trial_id
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -441,3 +441,57 @@ def test_local_workers_end_when_the_runner_is_killed(tmp_path):
     finally:
         if runner.poll() is None:
             runner.kill()
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_trial_fails_that_trial_and_the_rest_run(tmp_path):
+    """A worker that dies (SIGKILL, the out-of-memory killer's signal) breaks the process pool;
+    the trials it took with it run again one at a time on a fresh pool, so only the trial that
+    kills its worker is recorded as failed, with the reason."""
+    out = tmp_path / "crash"
+    summary = run_study(
+        TOY,
+        toy_config(crash_seeds=[0]),
+        profile="smoke",
+        out=out,
+        workers=2,
+        use_cache=False,
+        progress=False,
+        report=False,
+    )
+    # Only the crashing seed's trials fail: the others, lost with the broken pool, ran again
+    # one at a time and finished.
+    assert summary.exit_code == EXIT_FAILED
+    assert summary.failed and all("seed_index=0" in tid for tid in summary.failed)
+    assert summary.done + len(summary.failed) == summary.total
+    assert len(summary.failed) == len(toy_config().dims)  # one trial per dim has seed 0
+    failures = RunStore(out).read_failures()
+    assert set(failures) == set(summary.failed)
+    assert all("worker running this trial was lost" in f["error"] for f in failures.values())
+    # A rerun retries only the failed trials (the finished ones are kept).
+    rerun = run_study(
+        TOY,
+        toy_config(crash_seeds=[0]),
+        profile="smoke",
+        out=out,
+        workers=2,
+        use_cache=False,
+        progress=False,
+        report=False,
+    )
+    assert rerun.skipped == summary.done and rerun.ran == len(summary.failed)
+
+
+def test_crash_seeds_refuse_to_kill_a_serial_runner(tmp_path):
+    summary = run_study(
+        TOY,
+        toy_config(crash_seeds=[0]),
+        profile="smoke",
+        out=tmp_path / "serial",
+        workers=1,
+        use_cache=False,
+        progress=False,
+        report=False,
+    )
+    failures = RunStore(tmp_path / "serial").read_failures()
+    assert summary.failed and all("would kill the runner" in f["error"] for f in failures.values())
