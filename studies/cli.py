@@ -1,5 +1,5 @@
-"""``python -m studies`` (and the ``unsure`` console script): list, describe, run, schemas,
-report, index.
+"""``python -m studies`` (and the ``unsure`` console script): list, describe, run, reproduce,
+schemas, report, index.
 
 Every argument is checked before any work starts; a user mistake exits with status 2 and one
 line on stderr, with nothing written. Heavy modules (the studies, torch) are imported only after
@@ -102,6 +102,55 @@ def build_parser() -> argparse.ArgumentParser:
         "RUN_DIR writes it later",
     )
 
+    reproduce = commands.add_parser(
+        "reproduce",
+        help="run the paper profiles of the three studies and publish what holds",
+        description="Run (or resume) the paper profile of every study of the reproduction, "
+        "then publish the runs, their reports and a README of the paper's claims under OUT. "
+        "Rerun the same command to resume; --max-minutes bounds a sitting.",
+    )
+    reproduce.add_argument(
+        "--studies",
+        type=_study_list,
+        metavar="A,B",
+        help="the studies, comma-separated (default: uncertainty_reward,scaling,query_efficiency)",
+    )
+    reproduce.add_argument(
+        "--profile", default="paper", help="the profile of every study (default: paper)"
+    )
+    reproduce.add_argument(
+        "--out",
+        type=output_directory,
+        default=Path("reports") / "paper",
+        metavar="DIR",
+        help="where the published runs, index and README go (default: reports/paper)",
+    )
+    reproduce.add_argument(
+        "--runs-dir",
+        type=output_directory,
+        default=Path("reports") / "runs" / "paper",
+        metavar="DIR",
+        help="where the runs are kept while they run (default: reports/runs/paper)",
+    )
+    reproduce.add_argument(
+        "--workers", type=integer(minimum=1), default=2, help="local worker processes (default 2)"
+    )
+    reproduce.add_argument(
+        "--max-minutes",
+        type=number(positive=True),
+        metavar="M",
+        help="start no trial after M minutes of this sitting; rerun to resume",
+    )
+    reproduce.add_argument(
+        "--cache-dir",
+        type=output_directory,
+        metavar="DIR",
+        help="content cache (default: $UNSURE_CACHE_DIR or reports/cache)",
+    )
+    reproduce.add_argument(
+        "--no-progress", action="store_true", help="a plain line per trial, even on a terminal"
+    )
+
     schemas = commands.add_parser("schemas", help="the tidy tables' schemas as Markdown")
     schemas.add_argument("study", nargs="?", choices=names, metavar="STUDY", help=", ".join(names))
 
@@ -136,6 +185,56 @@ def build_parser() -> argparse.ArgumentParser:
         help="the page (default: index.html beside DIR)",
     )
     return parser
+
+
+def _study_list(text: str) -> tuple[str, ...]:
+    names = tuple(part.strip() for part in text.split(",") if part.strip())
+    unknown = [n for n in names if n not in STUDIES]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(
+            f"unknown studies {', '.join(unknown) or repr(text)}; studies: "
+            f"{', '.join(list_studies())}"
+        )
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"studies repeat in {text!r}")
+    return names
+
+
+def _command_reproduce(args: argparse.Namespace) -> int:
+    from studies.reproduce import REPRODUCTION_STUDIES, reproduce
+
+    names = args.studies or REPRODUCTION_STUDIES
+    missing = [n for n in names if n not in STUDIES]
+    if missing:
+        raise _UsageError(f"studies not registered: {', '.join(missing)}")
+    for name in names:
+        if args.profile not in get_study(name).profiles:
+            raise _UsageError(f"study {name} has no profile {args.profile!r}")
+    if args.out.resolve() == args.runs_dir.resolve():
+        raise _UsageError(
+            "--out and --runs-dir must differ (runs are published from one to the other)"
+        )
+
+    from studies.engines import EngineError
+    from studies.runner import RunConflict
+    from studies.store import RunError
+
+    try:
+        summary = reproduce(
+            studies=names,
+            profile=args.profile,
+            out=args.out,
+            runs_dir=args.runs_dir,
+            workers=args.workers,
+            max_minutes=args.max_minutes,
+            cache_dir=args.cache_dir,
+            progress=False if args.no_progress else None,
+        )
+    except (RunConflict, EngineError, RunError) as err:
+        raise _UsageError(str(err)) from None
+    for line in summary.lines():
+        print(line, file=sys.stderr if summary.exit_code else sys.stdout)
+    return summary.exit_code
 
 
 def _command_list() -> int:
@@ -298,6 +397,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _command_describe(args.study)
         if args.command == "run":
             return _command_run(args)
+        if args.command == "reproduce":
+            return _command_reproduce(args)
         if args.command == "schemas":
             return _command_schemas(args.study)
         if args.command == "index":

@@ -807,3 +807,113 @@ def sections(run: RunResult) -> list[Section]:
     if calibration is not None:
         out.append(calibration)
     return out
+
+
+def _spearman_text(run: RunResult, cell: tuple[str, str, str], target: str) -> str | None:
+    row = _correlation_row(run, cell, target)
+    if row is None:
+        return None
+    value, low, high = _interval(row, "spearman")
+    return None if value is None else _fmt(value, low, high)
+
+
+def _interval_side(run: RunResult, cell: tuple[str, str, str], target: str) -> str | None:
+    """``"below"`` / ``"above"`` / ``"spans"``: where the Spearman's interval lies against 0."""
+    row = _correlation_row(run, cell, target)
+    if row is None:
+        return None
+    _, low, high = _interval(row, "spearman")
+    if low is None:
+        return None
+    return "below" if high < 0 else "above" if low > 0 else "spans"
+
+
+def _verdict(sides: Sequence[str | None], want: str = "below") -> str:
+    measured = [s for s in sides if s is not None]
+    if not measured:
+        return "not measured"
+    hits = sum(s == want for s in measured)
+    if hits == len(measured):
+        return "holds"
+    return "partly holds" if hits else "does not hold"
+
+
+def claims(run: RunResult):
+    """The paper's Fig. 3b claim (sigma_d falls as r_d rises, strongly, on the pendulum) and the
+    use it makes of it (sigma_d stands in for the reward the learner cannot see, so it must
+    track the policy's own shortfall, not only how hard the context is)."""
+    from studies.reports.claims import Claim
+
+    cells = _cells(run)
+    furuta = [c for c in cells if c[0] == "Furuta"]
+    out = []
+    paper_family = [c for c in furuta if c[1] == HEADLINE_FAMILY]
+    measured = "; ".join(
+        f"{c[1]} trained on {'one tip' if c[2] == 'single' else 'a set of tips'}: Spearman "
+        f"{_spearman_text(run, c, 'reward')}"
+        for c in paper_family
+        if _spearman_text(run, c, "reward") is not None
+    )
+    others = [c for c in furuta if c[1] != HEADLINE_FAMILY]
+    other_sides = [_interval_side(run, c, "reward") for c in others]
+    if others:
+        below = sum(s == "below" for s in other_sides)
+        measured += (
+            f". Over the other families on the pendulum, the interval lies below 0 in {below} of "
+            f"{sum(s is not None for s in other_sides)} family x setting cells"
+        )
+    pendulum = _verdict([_interval_side(run, c, "reward") for c in paper_family])
+    out.append(
+        Claim(
+            claim="On the Furuta pendulum, more predictive uncertainty comes with less reward "
+            "(sigma_d against r_d, Fig. 3b)",
+            paper="a strong, close to linear inverse relation on the physical pendulum (BBB); "
+            "shown as a scatter, never computed as a number",
+            measured=(measured or "no Furuta cell in this run")
+            + " (Spearman correlation of sigma_d with r_d over every evaluation episode, 95% "
+            "cluster bootstrap over contexts; simulated pendulum).",
+            verdict=pendulum,
+            why=""
+            if pendulum in ("holds", "not measured")
+            else "unsure's pendulum is simulated (QUBE-Servo 2 mechanics) and evaluated on a "
+            "continuum of tip masses, some far outside training, with the expert on the same "
+            "starts; the paper's scatter is of the physical device",
+        )
+    )
+    headline_cells = [c for c in cells if c[1] == HEADLINE_FAMILY]
+    regret_sides = [_interval_side(run, c, "regret_reward") for c in headline_cells]
+    partial_sides = [_interval_side(run, c, "reward_given_expert") for c in headline_cells]
+    parts = []
+    for cell in headline_cells:
+        regret = _spearman_text(run, cell, "regret_reward")
+        partial = _spearman_text(run, cell, "reward_given_expert")
+        sigma, distance = (
+            _detection_row(run, cell, "sigma_d"),
+            _detection_row(run, cell, "distance"),
+        )
+        auc = "n/a" if sigma is None else _fmt(*_interval(sigma, "roc_auc"))
+        baseline = "n/a" if distance is None else _fmt(*_interval(distance, "roc_auc"))
+        parts.append(
+            f"{_cell_name(cell)}: with r_d minus the expert's r_d {regret}, partial given the "
+            f"expert's r_d {partial}; failure ROC-AUC {auc} against distance from training "
+            f"{baseline}"
+        )
+    verdict = _verdict(regret_sides + partial_sides)
+    out.append(
+        Claim(
+            claim="sigma_d tracks the policy's own failure, not only how hard a context is for "
+            "anyone (what the gate needs of it)",
+            paper="assumed: the active learner uses sigma_d in place of the unseen reward; the "
+            "paper does not separate the two",
+            measured=("; ".join(parts) or "no BBB cell in this run")
+            + " (Spearman with 95% cluster-bootstrap intervals; the partial correlation removes "
+            "what the expert's own reward on the same start explains).",
+            verdict=verdict,
+            why=""
+            if verdict == "holds"
+            else "a raw correlation can be strong only because some contexts are hard for any "
+            "controller; where the regret or partial correlation's interval reaches 0, sigma_d "
+            "says little about the policy's own shortfall",
+        )
+    )
+    return out

@@ -1,0 +1,199 @@
+"""The paper's reproduction: the ``paper`` profiles of the three studies, one command, resumable.
+
+``python -m studies reproduce`` runs, in order, the ``paper`` profile of every study in
+:data:`REPRODUCTION_STUDIES` into ``RUNS_DIR/<study>`` (by default ``reports/runs/paper/``,
+ignored by git), all sharing one content cache, so a fit or an evaluation that two studies (or
+two gates) need is done once. ``--max-minutes`` bounds the whole sitting: each study gets what is
+left of it, no trial starts after it, and the trials in flight finish; rerunning the same command
+resumes every run where it stopped (finished trials are never redone). When every run is
+complete it publishes them under ``OUT`` (by default ``reports/paper/``, committed):
+
+    OUT/<study>/run.json, manifest.json   the run's identity and provenance (machine, commit,
+                                          per-trial wall and CPU times)
+    OUT/<study>/tables/*.parquet          its tidy tables (the CSV copies stay in the run)
+    OUT/<study>/report/                   its HTML report (self-contained) and figures
+    OUT/index.html                        the index page of the published runs
+    OUT/README.md                         each of the paper's claims beside what was measured,
+                                          with the interval, from the studies' ``claims`` hooks
+
+A published study directory is a run directory without its ``trials/``, so
+:func:`studies.store.load_run` and the notebooks read it like any run.
+
+Exit status: 0 published; 1 some trial failed (the runs are kept, nothing is published); 3
+stopped by ``--max-minutes`` with trials left (rerun to resume).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from studies.runner import EXIT_FAILED, EXIT_INCOMPLETE, EXIT_OK, RunSummary
+
+__all__ = [
+    "DEFAULT_OUT",
+    "DEFAULT_RUNS_DIR",
+    "REPRODUCTION_STUDIES",
+    "ReproductionSummary",
+    "publish",
+    "reproduce",
+]
+
+REPRODUCTION_STUDIES = ("uncertainty_reward", "scaling", "query_efficiency")
+"""The studies of the reproduction, in the order they run (the cheapest claims first, so that
+a sitting cut short has finished whole studies rather than parts of all three)."""
+
+DEFAULT_OUT = Path("reports") / "paper"
+DEFAULT_RUNS_DIR = Path("reports") / "runs" / "paper"
+
+PUBLISHED_FILES = ("run.json", "manifest.json")
+
+
+@dataclass(frozen=True)
+class ReproductionSummary:
+    """What a sitting of the reproduction did.
+
+    Attributes:
+        runs: each study's sitting, in order (studies the time limit left unstarted are absent).
+        not_started: studies the time limit left unstarted.
+        published: the README written under ``OUT`` (``None`` until every run is complete).
+        wall_time_s: this sitting's wall time.
+    """
+
+    runs: tuple[tuple[str, RunSummary], ...]
+    not_started: tuple[str, ...]
+    published: Path | None
+    wall_time_s: float
+
+    @property
+    def exit_code(self) -> int:
+        if any(summary.failed for _, summary in self.runs):
+            return EXIT_FAILED
+        return EXIT_OK if self.published is not None else EXIT_INCOMPLETE
+
+    def lines(self) -> list[str]:
+        """A line per study, then the outcome."""
+        out = [f"{name}: {summary.line()}" for name, summary in self.runs]
+        out += [f"{name}: not started (time limit); rerun to start it" for name in self.not_started]
+        if self.published is not None:
+            out.append(f"published: {self.published}")
+        elif self.exit_code == EXIT_INCOMPLETE:
+            out.append("incomplete: rerun the same command to resume")
+        else:
+            out.append("some trials failed: nothing published (see each run's failures/)")
+        return out
+
+
+def reproduce(
+    *,
+    studies: Sequence[str] = REPRODUCTION_STUDIES,
+    profile: str = "paper",
+    out: Path | str = DEFAULT_OUT,
+    runs_dir: Path | str = DEFAULT_RUNS_DIR,
+    workers: int = 2,
+    max_minutes: float | None = None,
+    cache_dir: Path | str | None = None,
+    progress: bool | None = None,
+) -> ReproductionSummary:
+    """Run (or resume) ``profile`` of every study in ``studies``; publish when all are complete.
+
+    Raises:
+        KeyError: a study is not registered, or lacks ``profile``.
+        studies.runner.RunConflict: a run directory holds another config.
+    """
+    from studies.config import resolve_config
+    from studies.registry import get_study
+    from studies.runner import run_study
+
+    chosen = [get_study(name) for name in studies]
+    for study in chosen:
+        if profile not in study.profiles:
+            raise KeyError(f"study {study.name} has no profile {profile!r}")
+    started = time.monotonic()
+    runs_dir = Path(runs_dir)
+    summaries: list[tuple[str, RunSummary]] = []
+    not_started: list[str] = []
+    for study in chosen:
+        left = None
+        if max_minutes is not None:
+            left = max_minutes - (time.monotonic() - started) / 60.0
+            if left <= 0:
+                not_started.append(study.name)
+                continue
+        config = resolve_config(study.config_class, profile=study.profiles[profile])
+        summary = run_study(
+            study,
+            config,
+            profile=profile,
+            out=runs_dir / study.name,
+            workers=workers,
+            max_minutes=left,
+            cache_dir=cache_dir,
+            progress=progress,
+        )
+        summaries.append((study.name, summary))
+    published = None
+    if not not_started and all(s.complete and not s.failed for _, s in summaries):
+        published = publish([s.path for _, s in summaries], out)
+    return ReproductionSummary(
+        runs=tuple(summaries),
+        not_started=tuple(not_started),
+        published=published,
+        wall_time_s=time.monotonic() - started,
+    )
+
+
+def _copy_published(run_dir: Path, target: Path) -> None:
+    """``run_dir``'s identity, manifest, Parquet tables and report into a fresh ``target``."""
+    staging = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    shutil.rmtree(staging, ignore_errors=True)
+    (staging / "tables").mkdir(parents=True)
+    for name in PUBLISHED_FILES:
+        shutil.copy2(run_dir / name, staging / name)
+    for table in sorted((run_dir / "tables").glob("*.parquet")):
+        shutil.copy2(table, staging / "tables" / table.name)
+    report = run_dir / "report"
+    if report.is_dir():
+        shutil.copytree(report, staging / "report")
+    # Swap in whole: a reader sees the old copy or the new one, never a mix.
+    previous = target.with_name(f".{target.name}.{os.getpid()}.old")
+    if target.exists():
+        target.rename(previous)
+    staging.rename(target)
+    shutil.rmtree(previous, ignore_errors=True)
+
+
+def publish(run_dirs: Sequence[Path | str], out: Path | str = DEFAULT_OUT) -> Path:
+    """Copy complete runs under ``out`` and write its index page and claims README.
+
+    Returns:
+        The README's path.
+
+    Raises:
+        studies.store.RunError: a run directory is not a complete run.
+    """
+    from envs.atomic import atomic_write_text
+    from studies.reports import write_index, write_report
+    from studies.reports.claims import claims_markdown
+    from studies.store import RunError, load_run
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for run_dir in map(Path, run_dirs):
+        run = load_run(run_dir)
+        if not run.complete:
+            raise RunError(f"{run_dir} is not complete: finish it before publishing")
+        if not (run_dir / "report" / "index.html").is_file():
+            write_report(run_dir)
+        target = out / run.manifest["study"]
+        _copy_published(run_dir, target)
+        runs.append(load_run(target))
+    write_index(out, out / "index.html")
+    readme = out / "README.md"
+    atomic_write_text(readme, claims_markdown(runs, base=out))
+    return readme

@@ -1,0 +1,120 @@
+"""``python -m studies reproduce``: every study's run, resumption, the time limit, publishing
+(the runs, the index and the claims README) and one-line errors.
+
+The toy study's smoke profile stands in for the paper profiles (seconds, not hours); the claims
+of a real study are tested in ``test_report.py`` on its smoke run.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from studies.cli import main
+from studies.reproduce import publish, reproduce
+from studies.runner import EXIT_INCOMPLETE, EXIT_OK
+from studies.store import RunError, load_run
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory):
+    root = tmp_path_factory.mktemp("reproduce")
+    summary = reproduce(
+        studies=("toy",),
+        profile="smoke",
+        out=root / "paper",
+        runs_dir=root / "runs",
+        workers=1,
+        cache_dir=root / "cache",
+        progress=False,
+    )
+    return root, summary
+
+
+def test_a_complete_reproduction_publishes_loadable_runs_an_index_and_a_readme(reproduced):
+    root, summary = reproduced
+    assert summary.exit_code == EXIT_OK and summary.published == root / "paper" / "README.md"
+    [(name, run_summary)] = summary.runs
+    assert name == "toy" and run_summary.complete and run_summary.path == root / "runs" / "toy"
+    published = root / "paper" / "toy"
+    # A run directory without its trials: identity, manifest, Parquet tables and the report.
+    assert {p.name for p in published.iterdir()} == {
+        "run.json",
+        "manifest.json",
+        "tables",
+        "report",
+    }
+    assert not list((published / "tables").glob("*.csv"))
+    run, source = load_run(published), load_run(root / "runs" / "toy")
+    assert run.complete and set(run.tables) == set(source.tables)
+    for table in run.tables:
+        assert run.tables[table].equals(source.tables[table])
+    assert (published / "report" / "index.html").is_file()
+    index = (root / "paper" / "index.html").read_text()
+    assert "toy/report/index.html" in index
+    readme = (root / "paper" / "README.md").read_text()
+    assert "## toy" in readme and "[Report](toy/report/index.html)" in readme
+    assert "This study's report states no claims of the paper." in readme
+    assert run.manifest["git"]["commit"][:10] in readme
+
+
+def test_rerunning_resumes_without_redoing_a_trial_and_republishes(reproduced):
+    root, _ = reproduced
+    again = reproduce(
+        studies=("toy",),
+        profile="smoke",
+        out=root / "paper",
+        runs_dir=root / "runs",
+        workers=1,
+        cache_dir=root / "cache",
+        progress=False,
+    )
+    [(_, summary)] = again.runs
+    assert again.exit_code == EXIT_OK and summary.ran == 0 and summary.skipped == summary.total
+    assert not list((root / "paper").glob(".*.tmp")) and not list((root / "paper").glob(".*.old"))
+
+
+def test_a_spent_time_limit_starts_nothing_and_publishes_nothing(tmp_path):
+    summary = reproduce(
+        studies=("toy",),
+        profile="smoke",
+        out=tmp_path / "paper",
+        runs_dir=tmp_path / "runs",
+        workers=1,
+        max_minutes=1e-9,
+        cache_dir=tmp_path / "cache",
+        progress=False,
+    )
+    assert summary.exit_code == EXIT_INCOMPLETE and summary.published is None
+    assert summary.not_started == ("toy",) and not (tmp_path / "paper").exists()
+    assert summary.lines()[-1] == "incomplete: rerun the same command to resume"
+
+
+def test_publishing_refuses_an_incomplete_run(reproduced, tmp_path):
+    root, _ = reproduced
+    with pytest.raises(RunError, match="not a run directory"):
+        publish([tmp_path], tmp_path / "paper")
+    assert Path(root / "runs" / "toy").is_dir()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--studies", "nope"], "unknown studies nope"),
+        (["--studies", "toy,toy"], "studies repeat"),
+        (["--studies", "toy", "--profile", "huge"], "has no profile 'huge'"),
+        (["--out", "same", "--runs-dir", "same"], "--out and --runs-dir must differ"),
+        (["--workers", "0"], "--workers"),
+    ],
+)
+def test_bad_arguments_are_one_line_with_status_2(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    try:
+        status = main(["reproduce", *argv])
+    except SystemExit as exit_:  # argparse's own errors exit from the parser
+        status = exit_.code
+    assert status == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not any(tmp_path.iterdir())
