@@ -148,6 +148,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="content cache (default: $UNSURE_CACHE_DIR or reports/cache)",
     )
     reproduce.add_argument(
+        "--num-seeds",
+        type=integer(minimum=1),
+        metavar="N",
+        help="a first pass with N seeds per study (extended later; never published)",
+    )
+    reproduce.add_argument(
         "--no-progress", action="store_true", help="a plain line per trial, even on a terminal"
     )
 
@@ -215,6 +221,7 @@ def _command_reproduce(args: argparse.Namespace) -> int:
             "--out and --runs-dir must differ (runs are published from one to the other)"
         )
 
+    from studies.config import ConfigError
     from studies.engines import EngineError
     from studies.runner import RunConflict
     from studies.store import RunError
@@ -229,8 +236,9 @@ def _command_reproduce(args: argparse.Namespace) -> int:
             max_minutes=args.max_minutes,
             cache_dir=args.cache_dir,
             progress=False if args.no_progress else None,
+            num_seeds=args.num_seeds,
         )
-    except (RunConflict, EngineError, RunError) as err:
+    except (RunConflict, EngineError, RunError, ConfigError) as err:
         raise _UsageError(str(err)) from None
     for line in summary.lines():
         print(line, file=sys.stderr if summary.exit_code else sys.stdout)

@@ -62,18 +62,25 @@ class ReproductionSummary:
         not_started: studies the time limit left unstarted.
         published: the README written under ``OUT`` (``None`` until every run is complete).
         wall_time_s: this sitting's wall time.
+        first_pass: the runs had fewer seeds than the profile's (``num_seeds``).
     """
 
     runs: tuple[tuple[str, RunSummary], ...]
     not_started: tuple[str, ...]
     published: Path | None
     wall_time_s: float
+    first_pass: bool = False
+
+    @property
+    def complete(self) -> bool:
+        """Every study's run finished (a first pass too), none failed."""
+        return not self.not_started and all(s.complete and not s.failed for _, s in self.runs)
 
     @property
     def exit_code(self) -> int:
         if any(summary.failed for _, summary in self.runs):
             return EXIT_FAILED
-        return EXIT_OK if self.published is not None else EXIT_INCOMPLETE
+        return EXIT_OK if self.published is not None or self.complete else EXIT_INCOMPLETE
 
     def lines(self) -> list[str]:
         """A line per study, then the outcome."""
@@ -81,6 +88,11 @@ class ReproductionSummary:
         out += [f"{name}: not started (time limit); rerun to start it" for name in self.not_started]
         if self.published is not None:
             out.append(f"published: {self.published}")
+        elif self.complete and self.first_pass:
+            out.append(
+                "first pass complete (not published): rerun without --num-seeds to finish; "
+                "python -m benchmarks.bench_reproduction projects the whole run's cost"
+            )
         elif self.exit_code == EXIT_INCOMPLETE:
             out.append("incomplete: rerun the same command to resume")
         else:
@@ -98,33 +110,54 @@ def reproduce(
     max_minutes: float | None = None,
     cache_dir: Path | str | None = None,
     progress: bool | None = None,
+    num_seeds: int | None = None,
 ) -> ReproductionSummary:
     """Run (or resume) ``profile`` of every study in ``studies``; publish when all are complete.
 
+    ``num_seeds`` runs a first pass with fewer seeds than the profile's: every cell of every
+    study gets its first seeds, so :mod:`benchmarks.bench_reproduction` can project the whole
+    reproduction's cost from it, and a later sitting without it extends the same runs (the
+    seeds are an axis). A first pass is never published.
+
     Raises:
         KeyError: a study is not registered, or lacks ``profile``.
+        studies.config.ConfigError: ``num_seeds`` is not a valid seed count for a study.
         studies.runner.RunConflict: a run directory holds another config.
     """
-    from studies.config import resolve_config
+    from studies.config import ConfigError, resolve_config
     from studies.registry import get_study
     from studies.runner import run_study
 
-    chosen = [get_study(name) for name in studies]
-    for study in chosen:
+    # Every config is resolved and checked before the first trial runs.
+    planned = []
+    first_pass = False
+    for name in studies:
+        study = get_study(name)
         if profile not in study.profiles:
             raise KeyError(f"study {study.name} has no profile {profile!r}")
+        full = resolve_config(study.config_class, profile=study.profiles[profile])
+        config = full
+        if num_seeds is not None and num_seeds > full.num_seeds:
+            raise ConfigError(
+                f"{study.name}: num_seeds {num_seeds} exceeds the {profile} profile's "
+                f"{full.num_seeds} (a first pass runs fewer)"
+            )
+        if num_seeds is not None and num_seeds < full.num_seeds:
+            sets = [("num_seeds", num_seeds)]
+            config = resolve_config(study.config_class, profile=study.profiles[profile], sets=sets)
+            first_pass = True
+        planned.append((study, config))
     started = time.monotonic()
     runs_dir = Path(runs_dir)
     summaries: list[tuple[str, RunSummary]] = []
     not_started: list[str] = []
-    for study in chosen:
+    for study, config in planned:
         left = None
         if max_minutes is not None:
             left = max_minutes - (time.monotonic() - started) / 60.0
             if left <= 0:
                 not_started.append(study.name)
                 continue
-        config = resolve_config(study.config_class, profile=study.profiles[profile])
         summary = run_study(
             study,
             config,
@@ -137,13 +170,15 @@ def reproduce(
         )
         summaries.append((study.name, summary))
     published = None
-    if not not_started and all(s.complete and not s.failed for _, s in summaries):
+    complete = not not_started and all(s.complete and not s.failed for _, s in summaries)
+    if complete and not first_pass:
         published = publish([s.path for _, s in summaries], out)
     return ReproductionSummary(
         runs=tuple(summaries),
         not_started=tuple(not_started),
         published=published,
         wall_time_s=time.monotonic() - started,
+        first_pass=first_pass,
     )
 
 

@@ -118,3 +118,34 @@ def test_bad_arguments_are_one_line_with_status_2(argv, message, capsys, tmp_pat
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
     assert not any(tmp_path.iterdir())
+
+
+def test_a_first_pass_runs_fewer_seeds_is_not_published_and_extends_later(tmp_path):
+    kwargs = dict(
+        studies=("toy",),
+        profile="smoke",
+        out=tmp_path / "paper",
+        runs_dir=tmp_path / "runs",
+        workers=1,
+        cache_dir=tmp_path / "cache",
+        progress=False,
+    )
+    first = reproduce(**kwargs, num_seeds=1)
+    assert first.first_pass and first.complete and first.exit_code == EXIT_OK
+    assert first.published is None and not (tmp_path / "paper").exists()
+    assert "first pass complete (not published)" in first.lines()[-1]
+    [(_, one)] = first.runs
+    full = reproduce(**kwargs)
+    [(_, rest)] = full.runs
+    # The full profile extends the first pass's run: its trials are kept, the rest run.
+    assert rest.skipped == one.done and rest.ran == rest.total - one.done > 0
+    assert full.published is not None
+
+
+def test_a_first_pass_with_more_seeds_than_the_profile_is_refused(tmp_path, capsys):
+    paths = ["--out", str(tmp_path / "o"), "--runs-dir", str(tmp_path / "r")]
+    code = main(
+        ["reproduce", "--studies", "toy", "--profile", "smoke", "--num-seeds", "99", *paths]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and "exceeds the smoke profile's" in err and not any(tmp_path.iterdir())
