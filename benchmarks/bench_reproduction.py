@@ -1,0 +1,298 @@
+"""Where the reproduction's time goes, and what the whole of it will cost: a profile of the runs of
+``python -m studies reproduce``, finished or not.
+
+It reads each study's run under ``--runs-dir`` (``reports/runs/paper`` by default): every finished
+trial's wall and CPU time (the runner records both), and, where a study's tables say, the time its
+fits took. Trials are grouped into cells (the trial key without its seed) and the cells by study,
+stage, domain and family or gate. For each group it gives the trials done and the trials the full
+profile has, their CPU time, the share spent fitting (the rest is rollouts and evaluation), and a
+projection of the whole profile: each cell's mean CPU time per trial times its number of trials in
+the full config. A cell with no finished trial yet borrows its group's mean (marked
+``projected_from``), so run a first pass (``python -m studies reproduce --num-seeds 2``) before
+trusting the projection. The runner's own time (storing trials, tables, the manifest, reports)
+is each run's sittings' wall time times its workers, less its trials' wall time.
+
+CPU time is the measure because the reproduction may run while other work holds the cores; the
+projected wall time is the projected CPU time over ``--workers``, the fastest two busy workers
+can go (a run that leaves a core idle at its end takes longer).
+
+Usage::
+
+    OMP_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_reproduction
+
+Prints a Markdown table and writes JSON with its command (default
+``benchmarks/results/reproduction.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from checks.cli import CommandParser, integer, output_file, run_command
+
+PROG = "python -m benchmarks.bench_reproduction"
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+SEED_FIELDS = ("seed_index", "seed")
+"""Key fields that name a seed: a cell is a trial key without them."""
+
+GROUP_FIELDS = ("domain", "family", "gate", "protocol")
+"""Key fields that name a group in the profile (those a study's keys have)."""
+
+FIT_TABLES = {"uncertainty_reward": "fits", "scaling": "cost", "query_efficiency": "requests"}
+"""The table whose ``fit_time_s`` column holds each study's fit times (rows with
+``cache_hit`` true are left out: a cached fit costs a read, and its column repeats the
+original fit's time)."""
+
+
+def _cell(key: dict[str, Any]) -> str:
+    return json.dumps({k: v for k, v in key.items() if k not in SEED_FIELDS}, sort_keys=True)
+
+
+def _group(stage: str, key: dict[str, Any]) -> tuple[str, ...]:
+    return (stage, *(str(key[f]) for f in GROUP_FIELDS if f in key))
+
+
+def _group_of_cell(stage: str, cell: str) -> tuple[str, ...]:
+    return _group(stage, json.loads(cell))
+
+
+def _sittings_wall_s(manifest: dict[str, Any]) -> float:
+    total = 0.0
+    for sitting in manifest.get("sittings", []):
+        try:
+            start = datetime.fromisoformat(sitting["started"])
+            end = datetime.fromisoformat(sitting["finished"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        total += (end - start).total_seconds()
+    return total
+
+
+def _fit_seconds(run_dir: Path, study: str) -> dict[tuple[str, ...], float]:
+    """Fit seconds by group, from the study's fit table (empty where it has none)."""
+    import pandas as pd
+
+    name = FIT_TABLES.get(study)
+    path = run_dir / "tables" / f"{name}.parquet"
+    if name is None or not path.is_file():
+        return {}
+    frame = pd.read_parquet(path)
+    if "fit_time_s" not in frame.columns:
+        return {}
+    if "cache_hit" in frame.columns:
+        frame = frame[~frame["cache_hit"].astype(bool)]
+    fields = [f for f in GROUP_FIELDS if f in frame.columns]
+    out: dict[tuple[str, ...], float] = defaultdict(float)
+    for values, seconds in frame.groupby(fields, dropna=False)["fit_time_s"].sum().items():
+        values = values if isinstance(values, tuple) else (values,)
+        out[tuple(map(str, values))] += float(seconds)
+    return dict(out)
+
+
+def _full_keys(study: Any, config: Any) -> dict[str, list[dict]]:
+    """The full config's trial keys by stage; empty for a stage whose keys need its upstream's
+    tables (it is projected from the trials found so far)."""
+    return {
+        stage.name: [] if stage.reads else [dict(k) for k in stage.keys(config, {})]
+        for stage in study.stages
+    }
+
+
+def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any]:
+    """The profile of one study's run (see the module docstring)."""
+    from studies.config import resolve_config
+    from studies.registry import get_study
+
+    study = get_study(study_name)
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    identity = json.loads((run_dir / "run.json").read_text())
+    config = resolve_config(study.config_class, profile=study.profiles[profile])
+    done: dict[str, dict[str, Any]] = {}
+    for trial_json in sorted(run_dir.glob("trials/*/*/trial.json")):
+        record = json.loads(trial_json.read_text())
+        done[record["tid"]] = record
+    stages: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for record in done.values():
+        stages[record["stage"]].append(record)
+    full = _full_keys(study, config)
+    rows: dict[tuple[str, ...], dict[str, Any]] = {}
+
+    def row(group: tuple[str, ...]) -> dict[str, Any]:
+        if group not in rows:
+            rows[group] = {
+                "study": study_name,
+                "group": list(group),
+                "trials_done": 0,
+                "trials_total": 0,
+                "cpu_s_done": 0.0,
+                "wall_s_done": 0.0,
+                "cpu_s_projected": 0.0,
+                "cells_unmeasured": 0,
+            }
+        return rows[group]
+
+    for stage in study.stages:
+        records = stages.get(stage.name, [])
+        by_cell: dict[str, list[dict[str, Any]]] = defaultdict(list)
+        for record in records:
+            by_cell[_cell(record["key"])].append(record)
+        for cell, cell_records in by_cell.items():
+            entry = row(_group_of_cell(stage.name, cell))
+            entry["trials_done"] += len(cell_records)
+            entry["cpu_s_done"] += sum(r.get("cpu_time_s") or 0.0 for r in cell_records)
+            entry["wall_s_done"] += sum(r["wall_time_s"] for r in cell_records)
+        keys = full[stage.name]
+        if not keys:
+            # Keys known only from the upstream's tables: scale what ran by the first stage's
+            # progress (the upstream's trials done over its total).
+            first = study.stages[0].name
+            first_done, first_total = len(stages.get(first, [])), len(full[first])
+            scale = first_total / first_done if first_done else 0.0
+            for cell, cell_records in by_cell.items():
+                entry = row(_group_of_cell(stage.name, cell))
+                entry["trials_total"] += round(len(cell_records) * scale)
+                mean = sum(r.get("cpu_time_s") or 0.0 for r in cell_records) / len(cell_records)
+                entry["cpu_s_projected"] += mean * len(cell_records) * scale
+            continue
+        full_cells: dict[str, int] = defaultdict(int)
+        for key in keys:
+            full_cells[_cell(key)] += 1
+        for cell, count in full_cells.items():
+            entry = row(_group_of_cell(stage.name, cell))
+            entry["trials_total"] += count
+            measured = by_cell.get(cell)
+            if measured:
+                mean = sum(r.get("cpu_time_s") or 0.0 for r in measured) / len(measured)
+            else:
+                entry["cells_unmeasured"] += 1
+                mean = None
+            entry.setdefault("_pending", []).append((count, mean))
+    for entry in rows.values():
+        pending = entry.pop("_pending", [])
+        measured = [m for _, m in pending if m is not None]
+        fallback = sum(measured) / len(measured) if measured else None
+        for count, mean in pending:
+            value = mean if mean is not None else fallback
+            if value is not None:
+                entry["cpu_s_projected"] += value * count
+        entry["projected_from"] = (
+            "measured cells"
+            if not entry["cells_unmeasured"]
+            else ("group mean for unmeasured cells" if fallback is not None else "nothing measured")
+        )
+    fits = _fit_seconds(run_dir, study_name)
+    for group, entry in rows.items():
+        fit = sum(s for g, s in fits.items() if tuple(g) == tuple(group[1 : 1 + len(g)]))
+        entry["fit_s_done"] = fit
+        entry["fit_share"] = fit / entry["wall_s_done"] if entry["wall_s_done"] else None
+    trial_wall = sum(r["wall_time_s"] for r in done.values())
+    workers = int(manifest.get("workers") or 1)
+    sittings = _sittings_wall_s(manifest)
+    return {
+        "study": study_name,
+        "run_dir": str(run_dir),
+        "config_profile": identity.get("profile"),
+        "complete": bool(manifest.get("complete")),
+        "workers": workers,
+        "sittings_wall_s": sittings,
+        "runner_overhead_s": max(sittings * workers - trial_wall, 0.0),
+        "rows": sorted(rows.values(), key=lambda r: r["group"]),
+    }
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = CommandParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--runs-dir",
+        type=Path,
+        default=REPO_ROOT / "reports/runs/paper",
+        help="the reproduction's runs (default: reports/runs/paper)",
+    )
+    parser.add_argument("--profile", default="paper", help="the profile projected (default paper)")
+    parser.add_argument(
+        "--workers", type=integer(minimum=1), default=2, help="workers of the projected wall time"
+    )
+    parser.add_argument(
+        "--out",
+        type=output_file(".json"),
+        default=REPO_ROOT / "benchmarks/results/reproduction.json",
+    )
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_command(PROG, lambda: _run(args, argv))
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.1f}"
+
+
+def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
+    from benchmarks.machine import describe_machine, finish_machine
+    from benchmarks.timing import command_line, write_json
+    from studies.reproduce import REPRODUCTION_STUDIES
+
+    if not args.runs_dir.is_dir():
+        print(f"{PROG}: error: --runs-dir {args.runs_dir} is not a directory", file=sys.stderr)
+        return 2
+    machine = describe_machine()
+    # Every run under the directory, the reproduction's studies in their order first.
+    found = {
+        json.loads((d / "run.json").read_text())["study"]: d
+        for d in sorted(args.runs_dir.iterdir())
+        if (d / "run.json").is_file() and (d / "manifest.json").is_file()
+    }
+    order = [n for n in REPRODUCTION_STUDIES if n in found] + sorted(
+        n for n in found if n not in REPRODUCTION_STUDIES
+    )
+    studies = [profile_study(found[name], name, args.profile) for name in order]
+    if not studies:
+        print(f"{PROG}: error: no study run under {args.runs_dir}", file=sys.stderr)
+        return 2
+    print(
+        "| study | stage, domain, family/gate | trials | CPU h done | fit share | CPU h projected |"
+    )
+    print("|---|---|---|---|---|---|")
+    total_projected = 0.0
+    for study in studies:
+        for row in study["rows"]:
+            share = "–" if row["fit_share"] is None else f"{row['fit_share']:.0%}"
+            mark = "" if row["projected_from"] == "measured cells" else " *"
+            print(
+                f"| {study['study']} | {', '.join(row['group'])} | {row['trials_done']}/"
+                f"{row['trials_total']} | {_minutes(row['cpu_s_done'])} | {share} | "
+                f"{_minutes(row['cpu_s_projected'])}{mark} |"
+            )
+            total_projected += row["cpu_s_projected"]
+    wall = total_projected / args.workers
+    print(
+        f"\nprojected: {total_projected / 3600:.2f} CPU h, {wall / 3600:.2f} h of wall time on "
+        f"{args.workers} workers (* : cells not yet measured borrow their group's mean)"
+    )
+    write_json(
+        args.out,
+        {
+            "command": command_line("benchmarks.bench_reproduction", argv),
+            "machine": finish_machine(machine),
+            "profile": args.profile,
+            "workers": args.workers,
+            "projected_cpu_s": total_projected,
+            "projected_wall_s": wall,
+            "studies": studies,
+        },
+    )
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,65 @@
+"""The reproduction's profile on a toy first pass: trial counts of the full profile, the
+projection from measured cells, a later stage projected from the first's progress, and the
+one-line error for a missing runs directory."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from benchmarks.bench_reproduction import main, profile_study
+from studies.reproduce import reproduce
+
+
+@pytest.fixture(scope="module")
+def first_pass(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bench_reproduction")
+    summary = reproduce(
+        studies=("toy",),
+        profile="smoke",
+        out=root / "paper",
+        runs_dir=root / "runs",
+        workers=1,
+        cache_dir=root / "cache",
+        progress=False,
+        num_seeds=1,
+    )
+    assert summary.complete and summary.first_pass
+    return root
+
+
+def test_a_first_pass_projects_the_full_profile_cell_by_cell(first_pass):
+    profile = profile_study(first_pass / "runs" / "toy", "toy", "smoke")
+    assert profile["study"] == "toy" and profile["complete"]
+    rows = {tuple(r["group"]): r for r in profile["rows"]}
+    # The smoke profile has 2 seeds; the first pass ran 1 of each cell.
+    estimate = [r for g, r in rows.items() if g[0] == "estimate"]
+    assert estimate and all(r["trials_total"] == 2 * r["trials_done"] for r in estimate)
+    for row in estimate:
+        assert row["projected_from"] == "measured cells" and row["cells_unmeasured"] == 0
+        assert row["cpu_s_projected"] == pytest.approx(2 * row["cpu_s_done"])
+        assert 0 < row["cpu_s_done"] <= row["wall_s_done"] + 0.05
+    # The matched stage's keys come from the estimates: scaled by the first stage's progress.
+    matched = [r for g, r in rows.items() if g[0] == "matched"]
+    assert matched and all(r["trials_total"] == 2 * r["trials_done"] for r in matched)
+    assert profile["runner_overhead_s"] >= 0
+
+
+def test_the_command_prints_the_table_and_writes_json(first_pass, capsys):
+    out = first_pass / "profile.json"
+    args = ["--runs-dir", str(first_pass / "runs"), "--profile", "smoke", "--out", str(out)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "| toy | estimate" in printed and "projected:" in printed
+    data = json.loads(out.read_text())
+    assert "benchmarks.bench_reproduction --runs-dir" in data["command"]
+    assert data["projected_cpu_s"] == pytest.approx(
+        sum(r["cpu_s_projected"] for s in data["studies"] for r in s["rows"])
+    )
+
+
+def test_a_missing_runs_dir_is_one_line(tmp_path, capsys):
+    assert main(["--runs-dir", str(tmp_path / "none"), "--out", str(tmp_path / "p.json")]) == 2
+    err = capsys.readouterr().err
+    assert "is not a directory" in err and len(err.strip().splitlines()) == 1
