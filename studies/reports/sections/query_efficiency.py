@@ -167,7 +167,7 @@ def _fig5(run: RunResult, runs: pd.DataFrame) -> Figure | None:
     domains = list(dict.fromkeys(frame["domain"]))
     if not domains:
         return None
-    figure, axes = new_figure(4.2 * len(domains), 3.6, ncols=len(domains), squeeze=False)
+    figure, axes = new_figure(4.2 * len(domains), 6.4, nrows=2, ncols=len(domains), squeeze=False)
     colours = {
         "detector": "#1f77b4",
         "conformal": "#2ca02c",
@@ -177,29 +177,33 @@ def _fig5(run: RunResult, runs: pd.DataFrame) -> Figure | None:
         "random_actions": "#7f7f7f",
         "random_requests": "#ff7f0e",
     }
-    for ax, domain in zip(axes[0], domains, strict=True):
-        d = frame[frame["domain"] == domain]
-        for (gate, _), group in d.groupby(["gate", "setting"], sort=True):
-            ax.scatter(
-                group["num_requests"].mean(),
-                group["reward_final"].mean(),
-                color=colours.get(gate, "k"),
-                s=30 if gate != "random_requests" else 12,
-                label=gate,
-            )
-        handles, names = ax.get_legend_handles_labels()
-        unique = dict(zip(names, handles, strict=True))
-        ax.legend(unique.values(), unique.keys(), fontsize=7)
-        ax.set_title(domain)
-        ax.set_xlabel("requests (mean over seeds and orderings)")
-        ax.set_ylabel("final summed reward")
+    metrics = (("reward_final", "final summed reward"), ("score_final", "final normalised score"))
+    for row, (metric, label) in enumerate(metrics):
+        for ax, domain in zip(axes[row], domains, strict=True):
+            d = frame[frame["domain"] == domain]
+            for (gate, _), group in d.groupby(["gate", "setting"], sort=True):
+                ax.scatter(
+                    group["num_requests"].mean(),
+                    group[metric].mean(),
+                    color=colours.get(gate, "k"),
+                    s=30 if gate != "random_requests" else 12,
+                    label=gate,
+                )
+            handles, names = ax.get_legend_handles_labels()
+            unique = dict(zip(names, handles, strict=True))
+            ax.legend(unique.values(), unique.keys(), fontsize=7)
+            ax.set_title(domain)
+            ax.set_xlabel("requests (mean over seeds and orderings)")
+            ax.set_ylabel(label)
     return Figure(
         "fig5-requests-against-reward",
         figure,
         "The paper's Fig. 5: for every gate setting the mean number of requests against the "
-        "mean final summed reward (all orderings and seeds of the paper protocol); random "
-        "actions sit at zero requests, naive at one per position, each random-request schedule "
-        "beside the active run whose budget it matched.",
+        "mean final summed reward (top) and expert-normalised score (bottom: per context "
+        "(r - r_random) / (r_expert - r_random) clipped to [0, 1], averaged; the raw sum is "
+        "dominated by the contexts with the largest costs), over all orderings and seeds of the "
+        "paper protocol; random actions sit at zero requests, naive at one per position, each "
+        "random-request schedule beside the active run whose budget it matched.",
     )
 
 
