@@ -8,7 +8,9 @@ wall and CPU time. The estimate of the whole grid takes each cell's time from
 
 1. the measured trial of the same domain, family and n, else
 2. the same domain and family measured at n = 2,000, times the ratio of the sliding block's
-   measured times for that family at n and at 2,000 (how the family's trial grows with n), else
+   measured times for that family at n and at 2,000 (how the family's trial grows with n; BBB's
+   ratio for the other SVI families, MC-dropout and thakur2019, where theirs was not measured:
+   all three train a fixed number of epochs), else
 3. the same domain's BBB trial at that n (or at 2,000, scaled as in 2), times the sliding block's
    ratio of the family to BBB at that n,
 
@@ -42,6 +44,9 @@ from checks.cli import CommandParser, output_file, run_command
 PROG = "python -m benchmarks.bench_scaling_paper"
 REFERENCE_DOMAIN = "SlidingBlock"
 REFERENCE_N = 2000
+SVI_FAMILIES = ("bbb", "mc_dropout", "thakur2019")
+"""Families fitted by SVI for a fixed number of epochs: their trials grow with n alike, so one
+whose growth on the sliding block was not measured takes BBB's."""
 
 
 def _cell_key(domain: str, family: str, n: int) -> str:
@@ -82,6 +87,8 @@ def cell_time(
 
     def growth(f: str) -> float | None:
         at_n, at_ref = get(REFERENCE_DOMAIN, f, n), get(REFERENCE_DOMAIN, f, REFERENCE_N)
+        if (at_n is None or at_ref is None) and f in SVI_FAMILIES and f != "bbb":
+            return growth("bbb")
         return None if at_n is None or at_ref is None else at_n / at_ref
 
     measured = get(domain, family, n)

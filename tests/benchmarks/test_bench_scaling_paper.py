@@ -35,6 +35,10 @@ def test_a_cell_is_measured_or_scaled_from_the_sliding_blocks_growth():
     value, rule = cell_time(without, "Swimmer", "exact_gp", 2000)
     assert value == pytest.approx(30.0 * 40.0 / 10.0) and "BBB" in rule
     assert cell_time(CELLS, "Furuta", "bbb", 2000) is None
+    # MC-dropout trains epochs like BBB: without its own growth it takes BBB's.
+    cells = {**CELLS, **dict([_cell("Swimmer", "mc_dropout", 2000, 5.0)])}
+    value, _ = cell_time(cells, "Swimmer", "mc_dropout", 20000)
+    assert value == pytest.approx(5.0 * 80.0 / 10.0)
 
 
 def test_the_estimate_counts_every_k_and_seed_and_lists_what_it_could_not_fill():
