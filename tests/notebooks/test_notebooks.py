@@ -1,4 +1,5 @@
-"""The notebooks run top to bottom against a smoke run and are committed with outputs cleared.
+"""The notebooks run top to bottom against a smoke run of their study and are committed with
+outputs cleared.
 
 Each notebook runs in a fresh kernel of this interpreter (a kernelspec written for the test, so a
 ``python3`` kernelspec installed elsewhere cannot swap in another Python), with the run directory
@@ -28,6 +29,26 @@ def smoke_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("runs") / "uncertainty_reward-smoke"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     command = [sys.executable, "-m", "studies", "run", "uncertainty_reward", "--profile", "smoke"]
+    completed = subprocess.run(
+        [*command, "--workers", "2", "--out", str(out)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert completed.returncode == 0, completed.stdout[-2000:] + completed.stderr[-4000:]
+    return out
+
+
+@pytest.fixture(scope="module")
+def query_efficiency_run(tmp_path_factory) -> Path:
+    """One smoke run of the query_efficiency study (the paper protocol only: half the trials,
+    every table)."""
+    out = tmp_path_factory.mktemp("runs") / "query_efficiency-smoke"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    command = [sys.executable, "-m", "studies", "run", "query_efficiency", "--profile", "smoke"]
+    command += ["--set", 'protocols=["paper"]', "--no-report"]
     completed = subprocess.run(
         [*command, "--workers", "2", "--out", str(out)],
         cwd=ROOT,
@@ -94,6 +115,30 @@ def test_calibration_notebook_runs_on_a_smoke_run(smoke_run, kernel_path, monkey
     assert len(images) >= 6
     html = "".join(o.get("data", {}).get("text/html", "") for o in outputs)
     assert "posterior_predictive" in html and "observed_data" in html  # the InferenceData
+    stderr = "".join(o.get("text", "") for o in outputs if o.get("name") == "stderr")
+    assert "Warning" not in stderr, stderr
+
+
+@pytest.mark.slow
+def test_query_efficiency_notebook_runs_on_a_smoke_run(
+    query_efficiency_run, kernel_path, monkeypatch
+):
+    notebook = execute(
+        ROOT / "notebooks" / "query_efficiency.ipynb",
+        f"run_dir = {str(query_efficiency_run)!r}",
+        kernel_path,
+        monkeypatch,
+    )
+    outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    printed = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
+    assert Path(printed.strip().splitlines()[-1]) == Path(sys.executable)
+    assert "query_efficiency / profile smoke: complete;" in printed
+    images = [o for o in outputs if "image/png" in o.get("data", {})]
+    # Fig. 5 per domain, the learning curves, a replay heatmap per domain and protocol.
+    assert len(images) >= 3
+    text = "".join(o.get("data", {}).get("text/plain", "") for o in outputs)
+    assert "fires when needed" in text and "share needed" in text  # the replay and the ledger
     stderr = "".join(o.get("text", "") for o in outputs if o.get("name") == "stderr")
     assert "Warning" not in stderr, stderr
 
