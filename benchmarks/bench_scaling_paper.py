@@ -9,10 +9,10 @@ wall and CPU time. The estimate of the whole grid takes each cell's time from
 1. the measured trial of the same domain, family and n, else
 2. the same domain and family measured at n = 2,000, times the ratio of the sliding block's
    measured times for that family at n and at 2,000 (how the family's trial grows with n; BBB's
-   ratio for the other SVI families, MC-dropout and thakur2019, where theirs was not measured:
-   all three train a fixed number of epochs), else
+   ratio for MC-dropout where its own was not measured: both train a fixed number of epochs of
+   fixed-size minibatches), else
 3. the same domain's BBB trial at that n (or at 2,000, scaled as in 2), times the sliding block's
-   ratio of the family to BBB at that n,
+   ratio of the family to BBB at that n (the sliding block's cells themselves by rules 1 and 2),
 
 for every k and seed of the grid. Taking the largest k's time for every k makes the estimate an
 upper bound along k (smaller windows are cheaper). The estimate adds CPU seconds: every trial
@@ -44,9 +44,10 @@ from checks.cli import CommandParser, output_file, run_command
 PROG = "python -m benchmarks.bench_scaling_paper"
 REFERENCE_DOMAIN = "SlidingBlock"
 REFERENCE_N = 2000
-SVI_FAMILIES = ("bbb", "mc_dropout", "thakur2019")
-"""Families fitted by SVI for a fixed number of epochs: their trials grow with n alike, so one
-whose growth on the sliding block was not measured takes BBB's."""
+SVI_FAMILIES = ("bbb", "mc_dropout")
+"""Families fitted by SVI for a fixed number of epochs of fixed-size minibatches: their trials
+grow with n alike, so one whose growth on the sliding block was not measured takes BBB's
+(thakur2019 is not one: it splits the data into 20 minibatches whatever n is)."""
 
 
 def _cell_key(domain: str, family: str, n: int) -> str:
@@ -101,9 +102,13 @@ def cell_time(
     if bbb is None:
         bbb_base, bbb_growth = get(domain, "bbb", REFERENCE_N), growth("bbb")
         bbb = None if bbb_base is None or bbb_growth is None else bbb_base * bbb_growth
-    ref_family, ref_bbb = get(REFERENCE_DOMAIN, family, n), get(REFERENCE_DOMAIN, "bbb", n)
-    if bbb is not None and ref_family is not None and ref_bbb:
-        return bbb * ref_family / ref_bbb, f"{domain} BBB x sliding-block {family}/BBB"
+    if domain == REFERENCE_DOMAIN or bbb is None:
+        return None
+    # The sliding block's own cells, by rules 1 and 2 (its thakur2019 at n = 20,000 is scaled).
+    ref_family = cell_time(cells, REFERENCE_DOMAIN, family, n, measure=measure)
+    ref_bbb = cell_time(cells, REFERENCE_DOMAIN, "bbb", n, measure=measure)
+    if ref_family is not None and ref_bbb is not None and ref_bbb[0]:
+        return bbb * ref_family[0] / ref_bbb[0], f"{domain} BBB x sliding-block {family}/BBB"
     return None
 
 

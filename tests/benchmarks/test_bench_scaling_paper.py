@@ -34,6 +34,11 @@ def test_a_cell_is_measured_or_scaled_from_the_sliding_blocks_growth():
     without = {key: cell for key, cell in CELLS.items() if key != "Swimmer/exact_gp/2000"}
     value, rule = cell_time(without, "Swimmer", "exact_gp", 2000)
     assert value == pytest.approx(30.0 * 40.0 / 10.0) and "BBB" in rule
+    # ... where the sliding block's own cell may itself be scaled (MC-dropout at 20,000 by BBB's
+    # growth), so a family measured once fills every domain and n.
+    cells = {**CELLS, **dict([_cell("SlidingBlock", "mc_dropout", 2000, 6.0)])}
+    value, _ = cell_time(cells, "Swimmer", "mc_dropout", 20000)
+    assert value == pytest.approx(30.0 * 8.0 * (6.0 * 8.0) / 80.0)
     assert cell_time(CELLS, "Furuta", "bbb", 2000) is None
     # MC-dropout trains epochs like BBB: without its own growth it takes BBB's.
     cells = {**CELLS, **dict([_cell("Swimmer", "mc_dropout", 2000, 5.0)])}
