@@ -308,6 +308,16 @@ def _slope_statistics(run: RunResult) -> list[Statistic]:
 # -- figures -------------------------------------------------------------------------------------
 
 
+def _log_axes(ax) -> None:
+    """Log scales on both axes, labelled at the decades only (minor labels crowd a short axis)."""
+    from matplotlib.ticker import NullFormatter
+
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.yaxis.set_minor_formatter(NullFormatter())
+
+
 def _context_axis(frame: pd.DataFrame, parameter: str) -> tuple[pd.Series, str, bool]:
     """The x values of the Fig. 2-style plot: the context parameter if there is one (a log axis
     where it is positive, as the sliding block's masses), else the contexts in label order."""
@@ -416,8 +426,7 @@ def _error_by_dim(run: RunResult, accuracy: pd.DataFrame) -> Figure | None:
                 color=FAMILY_COLOURS.get(family),
                 label=f"{family}, n = {n:,}",
             )
-        ax.set_xscale("log")
-        ax.set_yscale("log")
+        _log_axes(ax)
         ax.set_xlabel("input dimension D")
         ax.set_title(domain)
     axes[0][0].set_ylabel("held-out MSE (geometric mean)")
@@ -435,9 +444,7 @@ def _cost_figure(run: RunResult, cost: pd.DataFrame, variable: str) -> Figure | 
     if not domains or cost[variable].nunique() < 2:
         return None
     measures = ("fit_time_s", "latency_batch_ms")
-    figure, axes = new_figure(
-        max(3.6 * len(domains), 5.0), 6.0, nrows=2, ncols=len(domains), squeeze=False
-    )
+    figure, axes = new_figure(6.2 * len(domains), 6.0, nrows=2, ncols=len(domains), squeeze=False)
     fixed = "input_dim" if variable == "num_windows" else "num_windows"
     slopes = _table(run, "slopes")
     for j, domain in enumerate(domains):
@@ -475,7 +482,8 @@ def _cost_figure(run: RunResult, cost: pd.DataFrame, variable: str) -> Figure | 
                 if len(rows)
                 else domain
             )
-            ax.legend(fontsize="x-small")
+            _log_axes(ax)
+            ax.legend(fontsize="xx-small", loc="center left", bbox_to_anchor=(1.01, 0.5))
     name = "n" if variable == "num_windows" else "dimension"
     return Figure(
         f"cost-by-{name}",
