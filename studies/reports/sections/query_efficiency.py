@@ -134,7 +134,7 @@ def _fig4(run: RunResult, runs: pd.DataFrame) -> Figure | None:
     ]
     if not domains or not gates:
         return None
-    figure, axes = new_figure(4.2 * len(domains), 3.6, ncols=len(domains), squeeze=False)
+    figure, axes = new_figure(4.6 * len(domains), 4.2, ncols=len(domains), squeeze=False)
     for ax, domain in zip(axes[0], domains, strict=True):
         frame = poc[(poc["domain"] == domain) & poc["gate"].isin(gates)].dropna(
             subset=["reward_after_2"]
@@ -143,13 +143,13 @@ def _fig4(run: RunResult, runs: pd.DataFrame) -> Figure | None:
         for (gate, setting), group in frame.groupby(["gate", "setting"], sort=False):
             values = group["reward_after_2"].to_numpy(float)
             mean, low, high = t_interval(values, 0.95)
-            labels.append(gate if setting == "-" else f"{gate}\n{setting}")
+            labels.append(gate if setting == "-" else f"{gate} {setting}")
             means.append(mean)
             errors.append([mean - low, high - mean] if np.isfinite(low) else [0.0, 0.0])
             ax.scatter([len(labels) - 1] * len(values), values, s=8, color="k", zorder=3)
         positions = np.arange(len(labels))
         ax.bar(positions, means, yerr=np.array(errors).T, capsize=3, color="#9ecae1")
-        ax.set_xticks(positions, labels, fontsize=7)
+        ax.set_xticks(positions, labels, fontsize=7, rotation=40, ha="right")
         ax.set_title(domain)
         ax.set_ylabel("summed reward after two requests")
     return Figure(
@@ -262,7 +262,7 @@ def _far_figure(run: RunResult) -> Figure | None:
     if rows.empty:
         return None
     figure, ax = new_figure(4.5, 3.6)
-    for (domain, protocol), group in rows.groupby(["domain", "protocol"]):
+    for (domain, protocol, kind), group in rows.groupby(["domain", "protocol", "ordering_kind"]):
         group = group.sort_values("alpha")
         err = np.vstack(
             [
@@ -278,7 +278,7 @@ def _far_figure(run: RunResult) -> Figure | None:
             yerr=err,
             marker="o",
             capsize=3,
-            label=f"{domain} ({protocol}, {group['ordering_kind'].iloc[0]})",
+            label=f"{domain} ({protocol}, {kind})",
         )
     top = float(rows["alpha"].max()) * 1.3
     ax.plot([0, top], [0, top], color="k", lw=0.8, ls="--", label="rate = alpha")
