@@ -422,17 +422,18 @@ PROFILES: dict[str, dict] = {
         },
     },
     # The README's numbers: the sliding block and the Furuta pendulum on their proof-of-concept
-    # sequences, five seeds, the paper protocol, the detector, the conformal gate at three alphas
-    # and the baselines without which they cannot be read (naive, random actions, one random
-    # schedule per run). The quantile gate, the oracle, random orderings and the thakur2019-code
-    # protocol are in the smoke and paper profiles: the 2-core machine this was written on could
-    # not run them within the few minutes the default profile is for.
+    # sequences, and on the sliding block one random ordering of four masses per seed (with two
+    # detector settings); five seeds; the paper protocol; every gate. The thakur2019-code
+    # protocol is in the smoke and paper profiles (its ensemble costs a multiple of BBB's fits).
     "default": {
         "num_seeds": 5,
         "domains": ["SlidingBlock", "Furuta"],
-        "gates": ["detector", "conformal", "naive", "random_actions", "random_requests"],
-        "random_schedules_short": 1,
-        "sliding_block": {"num_orderings": 0},
+        "random_schedules_short": 2,
+        "sliding_block": {
+            "ordering_contexts": ["5", "40", "65", "100"],
+            "grid_c": [3.0, 2.0],
+            "grid_m": [5, 5],
+        },
     },
     # The reproduction: all four domains with the original's MuJoCo settings, both protocols,
     # one ordering of contexts 0..9 per seed (five, as the original's five runs) with the
