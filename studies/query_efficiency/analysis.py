@@ -6,7 +6,8 @@ differences are roughly normal) is given, beside the exact two-sided sign-flip p
 p-value of the mean difference (all 2^n sign patterns; valid under symmetry of the differences
 alone). Proportions pooled over runs (precision, recall, the PoC count) take the exact
 Clopper-Pearson interval. The false-alarm rate, whose guarantee holds over the draw of the
-calibration episodes (one draw per run), is averaged over runs with a t interval.
+calibration episodes (one draw per run), is averaged over runs with a t interval clipped to
+[0, 1].
 """
 
 from __future__ import annotations
@@ -67,6 +68,15 @@ def _sign_flip_scipy(d: np.ndarray) -> float:
         (d,), np.mean, permutation_type="samples", n_resamples=9999, random_state=0
     )
     return float(result.pvalue)
+
+
+def _rate_interval(rates: np.ndarray, level: float) -> tuple[float, float, float]:
+    """The t interval of per-run rates, clipped to [0, 1] (a rate cannot leave it; the t
+    interval of a few small rates reaches below 0)."""
+    if not len(rates):
+        return np.nan, np.nan, np.nan
+    mean, low, high = t_interval(rates, level)
+    return mean, max(low, 0.0), min(high, 1.0)
 
 
 def clopper_pearson(successes: int, trials: int, level: float) -> tuple[float, float, float]:
@@ -156,10 +166,7 @@ def detection_table(runs: pd.DataFrame, visits: pd.DataFrame, *, level: float) -
                     "recall",
                     clopper_pearson(int((requested & needed).sum()), int(needed.sum()), level),
                 ),
-                **_ci(
-                    "false_alarm_rate",
-                    t_interval(far, level) if len(far) else (np.nan, np.nan, np.nan),
-                ),
+                **_ci("false_alarm_rate", _rate_interval(far, level)),
                 "false_alarm_pooled": pooled,
                 "alpha": float(frame["alpha"].iloc[0]),
                 **_ci(

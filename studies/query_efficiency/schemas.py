@@ -335,7 +335,7 @@ DETECTION = TableSchema(
         *_ci(
             "false_alarm_rate",
             "fresh trained-context episodes flagged by the final threshold: "
-            "mean over runs, t interval over runs",
+            "mean over runs, t interval over runs clipped to [0, 1]",
         ),
         Column("false_alarm_pooled", "float", "the same pooled over episodes", nullable=True),
         Column("alpha", "float", "the conformal gate's alpha", nullable=True),

@@ -335,6 +335,16 @@ def sections(run: RunResult) -> list[Section]:
         "the oracle's bar on that context; the expert-normalised score clips (r - r_random) / "
         "(r_expert - r_random) to [0, 1] per context and averages over contexts."
     )
+    learning = runs[~runs["gate"].isin(["random_actions"])]
+    for domain, frame in learning.groupby("domain"):
+        lowest = frame["score_final"].min()
+        if lowest > 0.98:
+            notes.append(
+                f"{domain}: every learner's final expert-normalised score is above {lowest:.3f} "
+                "(uniform random actions are so much worse than any learned policy there that the "
+                "score saturates near 1); compare the raw sums and the contexts at the expert's "
+                "level instead."
+            )
     figures = [
         f
         for f in (
