@@ -2,7 +2,9 @@
 
 A learner walks through a sequence of contexts. At each position a gate (:mod:`lfd.gates`)
 decides whether to request demonstrations of the current context from its expert; a request adds
-the demonstrations to the aggregate data set, retrains the policy and recomputes Omega.
+the demonstrations to the aggregate data set, retrains the policy and recomputes Omega (and a
+probing gate's threshold: ``c * Omega``, the quantile gate's training-window quantile, or the
+conformal gate's quantile of fresh calibration episodes).
 
 The first context is always trained (there is no policy before it; with Omega = 0 the detector
 would fire anyway); under the paper protocol the episode then restarts there, as after any
@@ -158,8 +160,9 @@ def run_learner(
             "run_learner: retrain='warm' needs a fit config with a warm_start field (e.g. "
             f"inference.svi.SVIConfig), got {type(fit_config).__name__}"
         )
-    run = _LearnerRun(domain, gate, make_policy, fit_config, config, seed, eval_contexts)
-    run.fit_policy = fit_policy
+    run = _LearnerRun(
+        domain, gate, make_policy, fit_config, config, seed, eval_contexts, fit_policy
+    )
     for position, context in enumerate(sequence):
         run.visit(position, context)
         run.evaluate(position)
@@ -181,7 +184,9 @@ def run_learner(
 class _LearnerRun:
     """The mutable state of one learner run and the steps of the loop."""
 
-    def __init__(self, domain, gate, make_policy, fit_config, config, seed, eval_contexts) -> None:
+    def __init__(
+        self, domain, gate, make_policy, fit_config, config, seed, eval_contexts, fit_policy
+    ) -> None:
         self.domain: Domain = domain
         self.gate: Gate = gate
         self.make_policy = make_policy
@@ -189,7 +194,7 @@ class _LearnerRun:
         self.config: ActiveLearnerConfig = config
         self.seed: int = seed
         self.detector_config = gate.detector if isinstance(gate, DetectorGate) else None
-        self.fit_policy: FitPolicy = fit_in_place
+        self.fit_policy: FitPolicy = fit_policy
         self.threshold = float("nan")  # a probing gate's threshold in force (see thresholds)
         self.thresholds: list[float] = []
         self.ledger = Ledger()

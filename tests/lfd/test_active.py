@@ -17,8 +17,10 @@ HOMES = {
     ],
     "lfd.gates": [
         "AlwaysGate",
+        "ConformalGate",
         "DetectorGate",
         "OracleGate",
+        "QuantileGate",
         "ScheduleGate",
         "matching_random_schedule",
         "random_request_positions",
