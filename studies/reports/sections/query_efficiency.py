@@ -181,13 +181,23 @@ def _fig5(run: RunResult, runs: pd.DataFrame) -> Figure | None:
     for row, (metric, label) in enumerate(metrics):
         for ax, domain in zip(axes[row], domains, strict=True):
             d = frame[frame["domain"] == domain]
-            for (gate, _), group in d.groupby(["gate", "setting"], sort=True):
+            means = d.groupby(["gate", "setting"], sort=True)[["num_requests", metric]].mean()
+            learned = means.loc[means.index.get_level_values("gate") != "random_actions", metric]
+            low, high = float(learned.min()), float(learned.max())
+            pad = 0.15 * (high - low) or 0.05 * abs(high) or 1.0
+            for (gate, _), point in means.iterrows():
+                y, name = float(point[metric]), gate
+                if gate == "random_actions" and y < low - 10 * pad:
+                    # Random actions can be orders of magnitude worse (the sliding block's
+                    # lightest masses): pinned to the bottom edge so the learners stay readable.
+                    name, y = f"random_actions ({y:.3g}, off scale)", low - pad
                 ax.scatter(
-                    group["num_requests"].mean(),
-                    group[metric].mean(),
+                    point["num_requests"],
+                    y,
                     color=colours.get(gate, "k"),
                     s=30 if gate != "random_requests" else 12,
-                    label=gate,
+                    label=name,
+                    marker="v" if name != gate else "o",
                 )
             handles, names = ax.get_legend_handles_labels()
             unique = dict(zip(names, handles, strict=True))
@@ -202,8 +212,9 @@ def _fig5(run: RunResult, runs: pd.DataFrame) -> Figure | None:
         "mean final summed reward (top) and expert-normalised score (bottom: per context "
         "(r - r_random) / (r_expert - r_random) clipped to [0, 1], averaged; the raw sum is "
         "dominated by the contexts with the largest costs), over all orderings and seeds of the "
-        "paper protocol; random actions sit at zero requests, naive at one per position, each "
-        "random-request schedule beside the active run whose budget it matched.",
+        "paper protocol; random actions sit at zero requests (a triangle pinned to the bottom "
+        "edge, its value in the legend, where it is far off scale), naive at one per position, "
+        "each random-request schedule beside the active run whose budget it matched.",
     )
 
 
