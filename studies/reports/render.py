@@ -128,6 +128,9 @@ def _section_view(section: Section, figures_dir: Path, written: set[str]) -> dic
             raise ValueError(f"two figures of the report are named {stem!r}")
         written.add(stem)
         png = figure_bytes(figure.figure, "png")
+        # The PNG's draw has laid the figure out; the SVG keeps that layout instead of solving
+        # it again (constrained layout is most of a many-panel figure's saving time).
+        figure.figure.set_layout_engine("none")
         svg = figure_bytes(figure.figure, "svg")
         for suffix, data in ((".png", png), (".svg", svg)):
             atomic_write(
