@@ -488,9 +488,22 @@ PROFILES: dict[str, dict] = {
         "artifact_draws": 10,
         "bootstrap_resamples": 50,
     },
-    # The README's numbers: the sliding block with every family, the Furuta pendulum with BBB and
-    # the deep ensemble, three seeds.
-    "default": {"num_seeds": 3, "domains": ["SlidingBlock", "Furuta"]},
+    # The README's numbers: every family on both low-dimensional domains, two seeds, within the
+    # main job's 5 minutes on 2 cores (three seeds took 6 min 30 s on an idle 2-core AMD EPYC:
+    # 5 min 9 s of trials, 41 s of bootstrap aggregates, 37 s of report). On the Furuta pendulum
+    # the exact GP is left out: its 8,000 windows (20 demonstrations of 400 steps) are beyond
+    # exact_gp_max_points, so the exact_gp family would fit the sparse GP a second time; its
+    # continuum is every 10 g (not 5 g) with 3 episodes per context (not 4), which halves the
+    # evaluation of every trial.
+    "default": {
+        "num_seeds": 2,
+        "domains": ["SlidingBlock", "Furuta"],
+        "furuta": {
+            "families": [f for f in FAMILIES if f != "exact_gp"],
+            "continuum_num": 11,
+            "num_eval_episodes": 3,
+        },
+    },
     "paper": {
         "num_seeds": 5,
         "domains": list(DOMAINS),
