@@ -259,3 +259,21 @@ def test_the_sliding_block_proof_of_concept_over_five_seeds(tmp_path):
     assert row["num_seeds"] == 5
     assert row["num_first_and_third"] >= 3, row.to_dict()
     assert row["num_both"] >= 2, row.to_dict()
+
+
+def test_the_claims_quote_the_proof_of_concept_and_the_conformal_rate(smoke):
+    from studies.reports.claims import VERDICTS, study_claims
+
+    poc_claim, orderings_claim, conformal_claim = study_claims(smoke)
+    for claim in (poc_claim, orderings_claim, conformal_claim):
+        assert claim.verdict in VERDICTS
+    poc = smoke.tables["proof_of_concept"]
+    detector = poc[(poc["gate"] == "detector") & (poc["protocol"] == "paper")].iloc[0]
+    assert f"in {int(detector['num_both'])} of {int(detector['num_seeds'])} seeds" in (
+        poc_claim.measured
+    )
+    detection = smoke.tables["detection"]
+    conformal = detection[detection["gate"] == "conformal"]
+    flags = [row.false_alarm_rate_low <= row.alpha for row in conformal.itertuples()]
+    expected = "holds" if all(flags) else "partly holds" if any(flags) else "does not hold"
+    assert conformal_claim.verdict == expected

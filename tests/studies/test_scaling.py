@@ -300,3 +300,23 @@ def test_the_report_shows_the_claim_the_costs_and_the_fairness_with_the_tables_n
     row = row[row["num_windows"] <= SMOKE.sliding_block.exact_gp_max_points].iloc[-1]
     assert statistic.value == pytest.approx(row["difference"])
     assert "k = 1 to k = 2" in statistic.label and "n = 60" in statistic.label
+
+
+def test_the_claim_quotes_the_change_rows_and_judges_by_their_intervals(smoke):
+    from studies.reports.claims import VERDICTS, study_claims
+
+    [claim] = study_claims(smoke)
+    assert claim.verdict in VERDICTS
+    change = smoke.tables["gp_vs_bnn"]
+    change = change[(change["window"] == 0) & (change["evaluation"] == "visited")]
+    quoted = [
+        f"{r.difference:.2f} [{r.difference_low:.2f}, {r.difference_high:.2f}]"
+        for r in change.itertuples()
+        if np.isfinite(r.difference_low)
+    ]
+    assert any(q in claim.measured for q in quoted) or claim.verdict == "not measured"
+    above = [r.difference_low > 0 for r in change.itertuples() if np.isfinite(r.difference_low)]
+    if above and claim.verdict != "not measured" and all(above):
+        assert claim.verdict == "holds" and not claim.why
+    if above and not any(above):
+        assert claim.verdict == "does not hold" and claim.why

@@ -407,3 +407,157 @@ def sections(run: RunResult) -> list[Section]:
             notes=tuple(notes),
         )
     ]
+
+
+def _paired_text(row: pd.Series | None) -> str:
+    if row is None or _finite(row["difference"]) is None:
+        return "n/a"
+    low, high = _finite(row["difference_low"]), _finite(row["difference_high"])
+    interval = "" if low is None or high is None else f" [{low:.4g}, {high:.4g}]"
+    return f"{float(row['difference']):.4g}{interval} ({int(row['num_pairs'])} paired seeds)"
+
+
+def _paired_of(
+    run: RunResult, domain: str, kind: str, metric: str, setting: str | None = None
+) -> pd.Series | None:
+    """The detector's paired row (paper protocol); the first setting unless one is named."""
+    paired = _table(run, "paired")
+    if paired.empty:
+        return None
+    rows = paired[
+        (paired["domain"] == domain)
+        & (paired["gate"] == "detector")
+        & (paired["protocol"] == "paper")
+        & (paired["ordering_kind"] == kind)
+        & (paired["metric"] == metric)
+    ]
+    if setting is not None:
+        rows = rows[rows["setting"] == setting]
+    return None if rows.empty else rows.iloc[0]
+
+
+def _detector_settings(run: RunResult, domain: str, kind: str) -> list[str]:
+    paired = _table(run, "paired")
+    if paired.empty:
+        return []
+    rows = paired[
+        (paired["domain"] == domain)
+        & (paired["gate"] == "detector")
+        & (paired["protocol"] == "paper")
+        & (paired["ordering_kind"] == kind)
+    ]
+    return sorted(rows["setting"].unique())
+
+
+def _overall(flags: list[bool]) -> str:
+    if not flags:
+        return "not measured"
+    return "holds" if all(flags) else "partly holds" if any(flags) else "does not hold"
+
+
+def claims(run: RunResult):
+    """The paper's Figs. 4 and 5 (the detector requests the first and third contexts of the
+    proof-of-concept sequence and beats naive after two requests; on random orderings it nears
+    naive's final reward with fewer requests) and the conformal gate's false-alarm rate."""
+    from studies.reports.claims import Claim
+
+    domains = run.manifest["config"]["domains"]
+    out = []
+    poc = _table(run, "proof_of_concept")
+    parts, flags = [], []
+    for domain in domains:
+        rows = (
+            poc[
+                (poc["domain"] == domain)
+                & (poc["gate"] == "detector")
+                & (poc["protocol"] == "paper")
+            ]
+            if not poc.empty
+            else poc
+        )
+        if rows.empty:
+            continue
+        row = rows.iloc[0]
+        paired = _paired_of(run, domain, "poc", "reward_after_2")
+        low = None if paired is None else _finite(paired["difference_low"])
+        both = int(row["num_both"]) >= 0.8 * int(row["num_seeds"])
+        flags.append(bool(both and low is not None and low > 0))
+        parts.append(
+            f"{domain}: first and third requested and more reward than naive after two requests "
+            f"in {int(row['num_both'])} of {int(row['num_seeds'])} seeds; detector minus naive "
+            f"after two requests {_paired_text(paired)}"
+        )
+    out.append(
+        Claim(
+            claim="On the proof-of-concept sequence the gate requests the first and third "
+            "contexts and beats naive after two requests (Fig. 4)",
+            paper="HalfCheetah about 46.7k against naive's 32.0k, Swimmer about 3.05k against "
+            "1.13k, summed over all ten contexts after two requests (read from the original "
+            "code's plots)",
+            measured=("; ".join(parts) or "no proof-of-concept rows in this run")
+            + " (paper protocol, BBB; t interval over paired seeds).",
+            verdict=_overall(flags),
+            why=""
+            if all(flags) and flags
+            else "the original's figure is one run per domain; over seeds, a gate that skips "
+            "the second context can also skip a third that needed a request, and after two "
+            "requests naive has trained on two contexts where the gate may have one",
+        )
+    )
+    parts, flags = [], []
+    for domain in domains:
+        for setting in _detector_settings(run, domain, "random"):
+            fraction = _paired_of(run, domain, "random", "labels_fraction_of_naive", setting)
+            final = _paired_of(run, domain, "random", "score_final", setting)
+            if fraction is None or final is None:
+                continue
+            f_high = _finite(fraction["difference_high"])
+            s_low = _finite(final["difference_low"])
+            fewer = f_high is not None and f_high < 0
+            # "Approaches naive": the final expert-normalised score's shortfall is small.
+            near = s_low is not None and s_low > -0.1
+            flags.append(bool(fewer and near))
+            parts.append(
+                f"{domain} ({setting}): labels as a fraction of naive's, minus 1, "
+                f"{_paired_text(fraction)}; final expert-normalised score minus naive's "
+                f"{_paired_text(final)}"
+            )
+    out.append(
+        Claim(
+            claim="On randomised orderings the gate approaches naive's final reward with far "
+            "fewer requests (Fig. 5)",
+            paper="HalfCheetah 2.0 to 4.6 requests of 10, Swimmer 5.2 to 6.0, across the "
+            "(c, m) settings, with final rewards near naive's",
+            measured=("; ".join(parts) or "no random orderings in this run")
+            + " (detector, paper protocol; t intervals over paired orderings and seeds; "
+            "'approaches' read as a final score within 0.1 of naive's at the interval's low "
+            "end).",
+            verdict=_overall(flags),
+        )
+    )
+    detection = _table(run, "detection")
+    rows = detection[detection["gate"] == "conformal"] if not detection.empty else detection
+    parts, flags = [], []
+    for row in rows.itertuples():
+        value, low = _finite(row.false_alarm_rate), _finite(row.false_alarm_rate_low)
+        if value is None:
+            continue
+        high = _finite(row.false_alarm_rate_high)
+        flags.append(low is not None and low <= row.alpha)
+        interval = "" if low is None or high is None else f" [{low:.3g}, {min(high, 1.0):.3g}]"
+        parts.append(
+            f"{row.domain} {row.protocol} {row.ordering_kind}, alpha {row.alpha:g}: "
+            f"{value:.3g}{interval}"
+        )
+    out.append(
+        Claim(
+            claim="Beyond the paper: the conformal gate fires on a trained context with "
+            "probability at most alpha",
+            paper="not in the paper (its threshold c * Omega has no stated false-alarm rate)",
+            measured=("; ".join(parts) or "no conformal gate in this run")
+            + " (false-alarm rate on fresh trained-context episodes at the final threshold; "
+            "mean over runs, t interval).",
+            verdict=_overall(flags),
+        )
+    )
+    return out

@@ -611,3 +611,60 @@ def sections(run: RunResult) -> Sequence[Section]:
     )
     fairness = Section("How the comparison was kept fair", prose=tuple(_fairness(run)))
     return [accuracy_section, cost_section, fairness]
+
+
+def claims(run: RunResult):
+    """The paper's Fig. 2 claim, judged per domain at the largest n the exact GP handles: the
+    change of the GP's minus the BNN's log10 visited-state MSE from the smallest to the largest
+    window (above 0: the GP falls behind as the input grows)."""
+    from studies.reports.claims import Claim
+
+    rows = _claim_rows(run)
+    parts, sides = [], []
+    for row in rows:
+        value, low, high = _interval(row, "difference")
+        windows = _windows_of(run, row["domain"])
+        parts.append(
+            f"{row['domain']} (n = {int(row['num_windows'])}, k = {min(windows)} to "
+            f"{max(windows)}, {row['gp_family']} as {row['gp_model']} against "
+            f"{row['bnn_family']}): {_fmt(value, low, high)} decades"
+        )
+        sides.append(None if low is None else "above" if low > 0 else "below" if high < 0 else "0")
+    measured = [s for s in sides if s is not None]
+    if not measured:
+        verdict = "not measured"
+    elif all(s == "above" for s in measured):
+        verdict = "holds"
+    elif any(s == "above" for s in measured):
+        verdict = "partly holds"
+    else:
+        verdict = "does not hold"
+    per_k = _table(run, "gp_vs_bnn")
+    cells = ""
+    if not per_k.empty:
+        per_k = per_k[(per_k["window"] > 0) & (per_k["evaluation"] == "visited")]
+        cells = (
+            f". Cell by cell (domain x n x k), the GP is worse than the BNN with confidence in "
+            f"{int((per_k['difference_low'] > 0).sum())} of {len(per_k)} and better in "
+            f"{int((per_k['difference_high'] < 0).sum())}"
+        )
+    return [
+        Claim(
+            claim="The GP falls behind the BNN as the temporal window, and so the input "
+            "dimension, grows (Fig. 2)",
+            paper="on the sliding block the GP's error grows with the window size k while BBB's "
+            "stays low; on Swimmer (k = 1) the GP's rewards are near random",
+            measured=("; ".join(parts) or "no gp_vs_bnn rows in this run")
+            + " (change of the GP's minus the BNN's mean log10 MSE at visited states from the "
+            "smallest to the largest k; 95% bootstrap over seeds; above 0: the GP falls behind)"
+            + cells
+            + ".",
+            verdict=verdict,
+            why=""
+            if verdict == "holds"
+            else "the original evaluated its GP on test inputs shifted by one slot against its "
+            "training windows (and on the sliding block let BBB, not the GP, start from expert "
+            "steps), and gave the two models different budgets; with the same windows, data, "
+            "normalisation and tuning budget for both, the GP's disadvantage does not appear",
+        )
+    ]
