@@ -30,7 +30,6 @@ import argparse
 import json
 import sys
 from collections import defaultdict
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -61,18 +60,6 @@ def _group(stage: str, key: dict[str, Any]) -> tuple[str, ...]:
 
 def _group_of_cell(stage: str, cell: str) -> tuple[str, ...]:
     return _group(stage, json.loads(cell))
-
-
-def _sittings_wall_s(manifest: dict[str, Any]) -> float:
-    total = 0.0
-    for sitting in manifest.get("sittings", []):
-        try:
-            start = datetime.fromisoformat(sitting["started"])
-            end = datetime.fromisoformat(sitting["finished"])
-        except (KeyError, TypeError, ValueError):
-            continue
-        total += (end - start).total_seconds()
-    return total
 
 
 def _fit_seconds(run_dir: Path, study: str) -> dict[tuple[str, ...], float]:
@@ -109,6 +96,7 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
     """The profile of one study's run (see the module docstring)."""
     from studies.config import resolve_config
     from studies.registry import get_study
+    from studies.store import sittings_wall_s
 
     study = get_study(study_name)
     manifest = json.loads((run_dir / "manifest.json").read_text())
@@ -194,7 +182,7 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
         entry["fit_share"] = fit / entry["wall_s_done"] if entry["wall_s_done"] else None
     trial_wall = sum(r["wall_time_s"] for r in done.values())
     workers = int(manifest.get("workers") or 1)
-    sittings = _sittings_wall_s(manifest)
+    sittings = sittings_wall_s(manifest)
     return {
         "study": study_name,
         "run_dir": str(run_dir),

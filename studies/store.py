@@ -32,7 +32,7 @@ import pandas as pd
 from envs.atomic import atomic_write, atomic_write_text
 from studies.schemas import SchemaError
 
-__all__ = ["RUN_FORMAT_VERSION", "RunError", "RunResult", "RunStore", "load_run"]
+__all__ = ["RUN_FORMAT_VERSION", "RunError", "RunResult", "RunStore", "load_run", "sittings_wall_s"]
 
 RUN_FORMAT_VERSION = 1
 
@@ -184,6 +184,22 @@ class RunStore:
         for path in directory.glob("*"):
             if path.suffix in (".parquet", ".csv") and path.stem not in tables:
                 path.unlink()
+
+
+def sittings_wall_s(manifest: Mapping[str, Any]) -> float:
+    """The wall seconds of a run's sittings, summed from its manifest (sittings without both
+    times are left out)."""
+    from datetime import datetime
+
+    total = 0.0
+    for sitting in manifest.get("sittings", []):
+        try:
+            start = datetime.fromisoformat(sitting["started"])
+            end = datetime.fromisoformat(sitting["finished"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        total += (end - start).total_seconds()
+    return total
 
 
 @dataclass(frozen=True)

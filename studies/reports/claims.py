@@ -19,7 +19,7 @@ from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
 from studies.reports.model import format_value
 from studies.reports.render import TEMPLATES_DIR, describe_commit, describe_machine, format_time
-from studies.store import RunResult
+from studies.store import RunResult, sittings_wall_s
 
 __all__ = ["VERDICTS", "Claim", "claims_markdown", "study_claims"]
 
@@ -92,20 +92,6 @@ def _trial_seconds(run: RunResult, field: str) -> float:
     return float(sum(r.get(field) or 0.0 for r in records))
 
 
-def _sittings_wall_s(run: RunResult) -> float:
-    from datetime import datetime
-
-    total = 0.0
-    for sitting in run.manifest.get("sittings", []):
-        try:
-            start = datetime.fromisoformat(sitting["started"])
-            end = datetime.fromisoformat(sitting["finished"])
-        except (KeyError, TypeError, ValueError):
-            continue
-        total += (end - start).total_seconds()
-    return total
-
-
 def claims_markdown(runs: Sequence[RunResult], *, base: Path | str) -> str:
     """The reproduction's README: every run's claims, provenance and time; links relative to
     ``base`` (the directory the README is written to)."""
@@ -124,7 +110,7 @@ def claims_markdown(runs: Sequence[RunResult], *, base: Path | str) -> str:
                 "finished": manifest.get("finished"),
                 "trials": manifest.get("trials", {}),
                 "sittings": len(manifest.get("sittings", [])),
-                "wall_h": _sittings_wall_s(run) / 3600.0,
+                "wall_h": sittings_wall_s(run.manifest) / 3600.0,
                 "cpu_h": _trial_seconds(run, "cpu_time_s") / 3600.0,
                 "claims": study_claims(run),
             }

@@ -9,14 +9,14 @@ Every number shown comes from the run's tables (``runs``, ``traces``, ``paired``
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pandas as pd
 
 from studies.query_efficiency.analysis import t_interval
 from studies.reports.figures import new_figure
 from studies.reports.model import Figure, Section, Statistic, Table
+from studies.reports.sections.common import finite_number as _finite
+from studies.reports.sections.common import table as _table
 from studies.store import RunResult
 
 PAPER_NUMBERS = pd.DataFrame(
@@ -34,18 +34,6 @@ PAPER_NUMBERS = pd.DataFrame(
 ``original-code-facts.md`` section 7.4 and 7.5)."""
 
 LEVEL_TEXT = "95 % t interval over seeds"
-
-
-def _table(run: RunResult, name: str) -> pd.DataFrame:
-    frame = run.tables.get(name)
-    return frame if frame is not None else pd.DataFrame()
-
-
-def _finite(value: object) -> float | None:
-    if value is None or value is pd.NA:
-        return None
-    number = float(value)
-    return number if math.isfinite(number) else None
 
 
 def _paired_row(run: RunResult, domain: str, gate: str, metric: str) -> pd.Series | None:

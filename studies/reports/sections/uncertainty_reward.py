@@ -8,7 +8,6 @@ worded from those numbers, so a run that contradicts the paper says so.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -17,6 +16,10 @@ import pandas as pd
 from studies.reports.figures import new_figure
 from studies.reports.filmstrips import draw_filmstrip, find_filmstrips, pick_filmstrip
 from studies.reports.model import Figure, Section, Statistic, Table
+from studies.reports.sections.common import finite_number as _number
+from studies.reports.sections.common import format_interval as _fmt
+from studies.reports.sections.common import interval as _interval
+from studies.reports.sections.common import table as _table
 from studies.store import RunResult
 
 DOMAIN_SECTIONS = {
@@ -43,34 +46,6 @@ SPACINGS = {"log": "log-spaced", "linear": "evenly spaced"}
 SETTING_STYLES = {"single": "-", "set": "--"}
 HEADLINE_FAMILY = "bbb"
 """The paper's own family, whose numbers the index page and the CLI show first."""
-
-
-def _table(run: RunResult, name: str) -> pd.DataFrame:
-    frame = run.tables.get(name)
-    return frame if frame is not None else pd.DataFrame()
-
-
-def _number(value: object) -> float | None:
-    """A finite float, or ``None`` for a missing value."""
-    if value is None or value is pd.NA:
-        return None
-    number = float(value)
-    return number if math.isfinite(number) else None
-
-
-def _interval(row: pd.Series, column: str) -> tuple[float | None, float | None, float | None]:
-    value = _number(row.get(column))
-    low, high = _number(row.get(f"{column}_low")), _number(row.get(f"{column}_high"))
-    if low is None or high is None:
-        low = high = None
-    return value, low, high
-
-
-def _fmt(value: float | None, low: float | None = None, high: float | None = None) -> str:
-    if value is None:
-        return "n/a"
-    text = f"{value:.2f}"
-    return text if low is None else f"{text} [{low:.2f}, {high:.2f}]"
 
 
 def _domain_rule(run: RunResult, domain: str) -> str:
