@@ -247,7 +247,8 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         print(f"{PROG}: error: no study run under {args.runs_dir}", file=sys.stderr)
         return 2
     print(
-        "| study | stage, domain, family/gate | trials | CPU h done | fit share | CPU h projected |"
+        "| study | stage, domain, family/gate | trials | CPU min done | fit share "
+        "| CPU min projected |"
     )
     print("|---|---|---|---|---|---|")
     total_projected = 0.0
@@ -262,9 +263,11 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
             )
             total_projected += row["cpu_s_projected"]
     wall = total_projected / args.workers
+    unmeasured = sum(r["projected_from"] == "nothing measured" for s in studies for r in s["rows"])
+    bound = f"; a lower bound: {unmeasured} groups not measured at all" if unmeasured else ""
     print(
         f"\nprojected: {total_projected / 3600:.2f} CPU h, {wall / 3600:.2f} h of wall time on "
-        f"{args.workers} workers (* : cells not yet measured borrow their group's mean)"
+        f"{args.workers} workers (* : cells not yet measured borrow their group's mean{bound})"
     )
     write_json(
         args.out,
@@ -275,6 +278,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
             "workers": args.workers,
             "projected_cpu_s": total_projected,
             "projected_wall_s": wall,
+            "groups_not_measured": unmeasured,
             "studies": studies,
         },
     )
