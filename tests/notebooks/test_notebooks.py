@@ -97,6 +97,18 @@ def execute(path: Path, parameters: str, kernel_path: Path, monkeypatch) -> nbfo
     return notebook
 
 
+def checked_outputs(notebook: nbformat.NotebookNode) -> tuple[list, str]:
+    """The executed notebook's outputs and printed text, after the checks every notebook must
+    pass: no error, this interpreter ran it, no warning on stderr."""
+    outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    printed = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
+    assert Path(printed.strip().splitlines()[-1]) == Path(sys.executable)
+    stderr = "".join(o.get("text", "") for o in outputs if o.get("name") == "stderr")
+    assert "Warning" not in stderr, stderr
+    return outputs, printed
+
+
 @pytest.mark.slow
 def test_calibration_notebook_runs_on_a_smoke_run(smoke_run, kernel_path, monkeypatch):
     notebook = execute(
@@ -105,18 +117,13 @@ def test_calibration_notebook_runs_on_a_smoke_run(smoke_run, kernel_path, monkey
         kernel_path,
         monkeypatch,
     )
-    outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs]
-    assert not [o for o in outputs if o.output_type == "error"]
-    printed = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
-    assert Path(printed.strip().splitlines()[-1]) == Path(sys.executable)
+    outputs, printed = checked_outputs(notebook)
     assert "complete;" in printed
     images = [o for o in outputs if "image/png" in o.get("data", {})]
     # Reliability, PIT, sharpness, a sigma_d-r_d figure per domain, ArviZ's PIT and PPC checks.
     assert len(images) >= 6
     html = "".join(o.get("data", {}).get("text/html", "") for o in outputs)
     assert "posterior_predictive" in html and "observed_data" in html  # the InferenceData
-    stderr = "".join(o.get("text", "") for o in outputs if o.get("name") == "stderr")
-    assert "Warning" not in stderr, stderr
 
 
 @pytest.mark.slow
@@ -129,18 +136,13 @@ def test_query_efficiency_notebook_runs_on_a_smoke_run(
         kernel_path,
         monkeypatch,
     )
-    outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs]
-    assert not [o for o in outputs if o.output_type == "error"]
-    printed = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
-    assert Path(printed.strip().splitlines()[-1]) == Path(sys.executable)
+    outputs, printed = checked_outputs(notebook)
     assert "query_efficiency / profile smoke: complete;" in printed
     images = [o for o in outputs if "image/png" in o.get("data", {})]
     # Fig. 5 per domain, the learning curves, a replay heatmap per domain and protocol.
     assert len(images) >= 3
     text = "".join(o.get("data", {}).get("text/plain", "") for o in outputs)
     assert "fires when needed" in text and "share needed" in text  # the replay and the ledger
-    stderr = "".join(o.get("text", "") for o in outputs if o.get("name") == "stderr")
-    assert "Warning" not in stderr, stderr
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

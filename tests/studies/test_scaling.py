@@ -12,6 +12,7 @@ from studies.config import ConfigError, resolve_config
 from studies.registry import get_study
 from studies.runner import run_study
 from studies.scaling.analysis import fixed_effects_slope, gp_vs_bnn_table, slopes_table
+from studies.scaling.config import DOMAIN_SECTIONS
 from studies.scaling.trial import (
     check_windows_aligned,
     expert_windows,
@@ -303,20 +304,32 @@ def test_the_report_shows_the_claim_the_costs_and_the_fairness_with_the_tables_n
 
 
 def test_the_claim_quotes_the_change_rows_and_judges_by_their_intervals(smoke):
-    from studies.reports.claims import VERDICTS, study_claims
+    from studies.reports.claims import study_claims
 
     [claim] = study_claims(smoke)
-    assert claim.verdict in VERDICTS
     change = smoke.tables["gp_vs_bnn"]
     change = change[(change["window"] == 0) & (change["evaluation"] == "visited")]
-    quoted = [
-        f"{r.difference:.2f} [{r.difference_low:.2f}, {r.difference_high:.2f}]"
-        for r in change.itertuples()
-        if np.isfinite(r.difference_low)
-    ]
-    assert any(q in claim.measured for q in quoted) or claim.verdict == "not measured"
-    above = [r.difference_low > 0 for r in change.itertuples() if np.isfinite(r.difference_low)]
-    if above and claim.verdict != "not measured" and all(above):
+    # The claim is judged at each domain's largest n the exact GP still fits exactly.
+    config = smoke.manifest["config"]
+    claim_n = {}
+    for domain, frame in change.groupby("domain"):
+        limit = config[DOMAIN_SECTIONS[domain]]["exact_gp_max_points"]
+        sizes = sorted(frame["num_windows"].unique())
+        claim_n[domain] = ([n for n in sizes if n <= limit] or sizes)[-1]
+    change = change[change["num_windows"] == change["domain"].map(claim_n)]
+    assert not change.empty
+    # Every domain's change is quoted, its interval with it where it has one.
+    for row in change.itertuples():
+        value = f"{row.difference:.2f}"
+        if np.isfinite(row.difference_low):
+            value += f" [{row.difference_low:.2f}, {row.difference_high:.2f}]"
+        assert f"{value} decades" in claim.measured, (value, claim.measured)
+    lows = [r.difference_low for r in change.itertuples() if np.isfinite(r.difference_low)]
+    if not lows:  # the smoke profile's one seed gives no interval: nothing to judge by
+        assert claim.verdict == "not measured"
+    elif all(low > 0 for low in lows):
         assert claim.verdict == "holds" and not claim.why
-    if above and not any(above):
+    elif not any(low > 0 for low in lows):
         assert claim.verdict == "does not hold" and claim.why
+    else:
+        assert claim.verdict == "partly holds"
