@@ -21,7 +21,14 @@ import numpy as np
 from torch import Tensor
 from tqdm.auto import tqdm
 
-__all__ = ["FitResult", "LossMonitor", "NonFiniteLossError", "fit"]
+__all__ = [
+    "FitResult",
+    "LossMonitor",
+    "NonFiniteLossError",
+    "fit",
+    "late_improvement",
+    "loss_curve",
+]
 
 
 class NonFiniteLossError(RuntimeError):
@@ -49,6 +56,43 @@ class FitResult:
     @property
     def final_loss(self) -> float:
         return self.losses[-1] if self.losses else math.nan
+
+
+def loss_curve(losses: Any, num_points: int = 50) -> tuple[list[int], list[float]]:
+    """A fit's loss curve in at most ``num_points`` points, for tables and plots.
+
+    The steps are split into ``num_points`` consecutive bins of (nearly) equal length; each
+    point is a bin's mean loss at its last step (1-based), so minibatch noise averages out
+    while the curve keeps its shape. Fewer steps than points: every step is a point.
+
+    Returns:
+        ``(steps, losses)``, two lists of the same length (empty for a fit without steps).
+    """
+    values = np.asarray(losses, dtype=float)
+    if values.size == 0:
+        return [], []
+    bins = np.array_split(np.arange(values.size), min(int(num_points), values.size))
+    return [int(b[-1]) + 1 for b in bins], [float(values[b].mean()) for b in bins]
+
+
+def late_improvement(losses: Any) -> float | None:
+    """How far a fit still was from converged when it stopped: the mean loss of its fourth
+    fifth of steps minus that of its last fifth, as a share of the first fifth's minus the last
+    fifth's (what the whole fit gained).
+
+    Near 0: the last fifth of the budget bought nothing more (converged at this budget); 0.2 or
+    more: the loss was still falling about as fast as on average. ``None`` where it is not
+    defined: fewer than five steps, or a fit whose loss did not fall (a loss that rose
+    overall is worth a look, not a number).
+    """
+    values = np.asarray(losses, dtype=float)
+    if values.size < 5 or not np.isfinite(values).all():
+        return None
+    fifths = [part.mean() for part in np.array_split(values, 5)]
+    gained = fifths[0] - fifths[4]
+    if not gained > 0:
+        return None
+    return float((fifths[3] - fifths[4]) / gained)
 
 
 @singledispatch

@@ -80,6 +80,11 @@ class SVIConfig:
 
     num_epochs: int = 500
     """Passes over the data; the number of steps is ``num_epochs x`` minibatches per epoch."""
+    num_steps: int | None = None
+    """A fixed number of optimiser steps instead of ``num_epochs`` passes: epochs are reshuffled
+    as usual and the last one is cut short where the budget ends. With a ``batch_size`` this
+    makes the fit's cost independent of the data size (with ``num_minibatches`` the batch, and
+    so a step's cost, still grows with it)."""
     batch_size: int | None = None
     """Rows per minibatch (capped at ``N``)."""
     num_minibatches: int | None = None
@@ -127,6 +132,8 @@ class SVIConfig:
             value = getattr(self, name)
             if value is not None or name in ("num_epochs", "num_particles"):
                 check_int(owner, name, value, minimum=1)
+        if self.num_steps is not None:
+            check_int(owner, "num_steps", self.num_steps, minimum=1)
         if self.batch_size is not None and self.num_minibatches is not None:
             raise ValueError("SVIConfig: set at most one of batch_size and num_minibatches")
         check_positive(owner, "learning_rate", self.learning_rate)
@@ -558,7 +565,11 @@ def fit_svi(
     )
     num_data = x.shape[0]
     batch_size, batches_per_epoch = resolve_batching(config, num_data)
-    num_steps = config.num_epochs * batches_per_epoch
+    if config.num_steps is None:
+        num_steps, num_epochs = config.num_epochs * batches_per_epoch, config.num_epochs
+    else:
+        num_steps = config.num_steps
+        num_epochs = math.ceil(num_steps / batches_per_epoch)
     elbo = _make_elbo(policy, config)
     track_mse = config.snapshot == "best_minibatch_mse"
 
@@ -583,7 +594,7 @@ def fit_svi(
         mse_history: list[float] = []
         step = 0
         start = time.perf_counter()
-        for _ in range(config.num_epochs):
+        for _ in range(num_epochs):
             if batch_size < num_data:
                 # One gather per epoch (index_select: cheaper than z[order]; compare them as STMT
                 # in python -m timeit -s "import torch; z = torch.randn(20000, 43); o =
@@ -592,7 +603,7 @@ def fit_svi(
                 z_epoch, t_epoch = z.index_select(0, order), t.index_select(0, order)
             else:
                 order, z_epoch, t_epoch = None, z, t
-            for batch in range(batches_per_epoch):
+            for batch in range(min(batches_per_epoch, num_steps - step)):
                 rows = slice(batch * batch_size, (batch + 1) * batch_size)
                 idx = None if order is None else order[rows]
                 tb = t_epoch[rows]
@@ -624,7 +635,9 @@ def fit_svi(
         "num_data": num_data,
         "batch_size": batch_size,
         "batches_per_epoch": batches_per_epoch,
-        "num_epochs": config.num_epochs,
+        "num_epochs": num_epochs,
+        # Passes over the data the steps amount to (fractional when num_steps cuts one short).
+        "epochs_seen": num_steps / batches_per_epoch,
         "elbo": type(elbo).__name__,
         "loss": config.loss,
         "warm_start": config.warm_start,

@@ -39,6 +39,7 @@ def normalised_data(policy, num_rows: int = 40):
     ("kwargs", "error", "message"),
     [
         ({"num_epochs": 0}, ValueError, "num_epochs"),
+        ({"num_steps": 0}, ValueError, "num_steps"),
         ({"batch_size": 0}, ValueError, "batch_size"),
         ({"batch_size": 8, "num_minibatches": 2}, ValueError, "at most one"),
         ({"num_particles": 1.5}, TypeError, "num_particles"),
@@ -206,6 +207,24 @@ def test_fit_is_seeded_and_leaves_the_global_rng_alone():
     for name in states[0]:
         assert torch.equal(states[0][name], states[1][name]), name
     assert not torch.equal(states[0]["guide.weight_loc.0"], states[2]["guide.weight_loc.0"])
+
+
+def test_num_steps_fixes_the_budget_whatever_the_data_size():
+    """A step budget cuts the last epoch short, and the steps it takes are the same steps an
+    epoch budget takes (the same shuffles and draws), so it is the epoch fit stopped early."""
+    x, y = make_sine_data(64, dtype=F64)
+    by_epochs = fit(small_bbb(), x, y, config=SVIConfig(num_epochs=7, batch_size=16), seed=2)
+    by_steps = fit(small_bbb(), x, y, config=SVIConfig(num_steps=25, batch_size=16), seed=2)
+    assert by_steps.num_steps == len(by_steps.losses) == 25
+    assert by_steps.losses == by_epochs.losses[:25]
+    assert (by_steps.details["num_epochs"], by_steps.details["epochs_seen"]) == (7, 25 / 4)
+    # Ten times the data: the same 25 steps, now a fraction of one epoch.
+    x10, y10 = make_sine_data(640, dtype=F64)
+    more = fit(small_bbb(), x10, y10, config=SVIConfig(num_steps=25, batch_size=16), seed=2)
+    assert more.num_steps == 25 and more.details["epochs_seen"] == pytest.approx(25 / 40)
+    # A budget of whole epochs is the epoch fit itself.
+    whole = fit(small_bbb(), x, y, config=SVIConfig(num_steps=28, batch_size=16), seed=2)
+    assert whole.losses == by_epochs.losses
 
 
 def test_fit_shows_progress(capsys):
