@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 from checks import check_choice, check_int, check_number
+from studies.budgets import paper_budgets
 from studies.config import study_config
 
 __all__ = [
@@ -146,6 +147,11 @@ class DomainSettings:
     bnn_epochs: int = 300
     """BBB SVI epochs per fit."""
 
+    bnn_steps: int = 0
+    """A fixed number of Adam steps for BBB and MC-dropout instead of ``bnn_epochs`` (0: epochs,
+    whose steps grow with the data). The reproduction's budget: the same steps at any data size,
+    shown converged by the report's loss curves."""
+
     bnn_batch_size: int = 128
     """BBB SVI minibatch size."""
 
@@ -157,6 +163,14 @@ class DomainSettings:
 
     thakur2019_epochs: int = 100
     """Epochs of the thakur2019 policy (the original trained 10001)."""
+
+    thakur2019_steps: int = 0
+    """A fixed number of Adam steps of the thakur2019 preset, on minibatches of
+    ``thakur2019_batch_size`` rows, instead of ``thakur2019_epochs`` of the original's 20
+    minibatches (0: epochs; both the steps and the rows per step then grow with the data)."""
+
+    thakur2019_batch_size: int = 256
+    """Rows per minibatch of the thakur2019 preset when ``thakur2019_steps`` is set."""
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -201,6 +215,9 @@ class DomainSettings:
             ("bnn_epochs", 1),
             ("bnn_batch_size", 1),
             ("thakur2019_epochs", 1),
+            ("bnn_steps", 0),
+            ("thakur2019_steps", 0),
+            ("thakur2019_batch_size", 1),
         ):
             check_int(owner, name, getattr(self, name), minimum=minimum)
         for size in self.hidden_sizes:
@@ -313,6 +330,17 @@ class QueryEfficiencyConfig:
     gates: tuple[str, ...] = GATES
     """Gates and baselines run (an axis)."""
 
+    ordering_gates: tuple[str, ...] = ()
+    """Gates and baselines run on the random orderings (empty: all of ``gates``); the
+    proof-of-concept sequence runs every one of ``gates``."""
+
+    ordering_protocols: tuple[str, ...] = ()
+    """Protocols run on the random orderings (empty: all of ``protocols``)."""
+
+    random_request_gates: tuple[str, ...] = ()
+    """Probing gates whose runs each get random-request schedules with their budget (empty:
+    every probing gate)."""
+
     random_schedules_short: int = 3
     """Random-request schedules per active run on a sequence of at most three positions (one
     random schedule often equals the active one there)."""
@@ -359,6 +387,16 @@ class QueryEfficiencyConfig:
         ):
             if not names:
                 raise ValueError(f"{owner}: {field} must not be empty")
+            for name in names:
+                check_choice(owner, field, name, allowed)
+            if len(set(names)) != len(names):
+                raise ValueError(f"{owner}: {field} must not repeat, got {list(names)}")
+        for field, allowed in (
+            ("ordering_gates", self.gates),
+            ("ordering_protocols", self.protocols),
+            ("random_request_gates", ("detector", "conformal", "quantile")),
+        ):
+            names = getattr(self, field)
             for name in names:
                 check_choice(owner, field, name, allowed)
             if len(set(names)) != len(names):
@@ -443,7 +481,20 @@ PROFILES: dict[str, dict] = {
         "num_seeds": 5,
         "domains": list(DOMAINS),
         "protocols": list(PROTOCOLS),
-        "sliding_block": {"num_orderings": 3},
-        "furuta": {"num_orderings": 1},
+        # The random orderings (Fig. 5) run the paper's protocol with the detector's grid and
+        # the baselines it is compared with; random requests are matched to the detector's runs
+        # only; the original code's protocol and the conformal and quantile gates run on the
+        # proof-of-concept sequences (the conformal false-alarm rate is measured there). This
+        # keeps the orderings' refits, most of the profile's cost, to the runs the paper's
+        # claims need (benchmarks/README.md, "The reproduction").
+        "ordering_gates": ["detector", "naive", "oracle", "random_actions", "random_requests"],
+        "ordering_protocols": ["paper"],
+        "random_request_gates": ["detector"],
+        **paper_budgets(
+            DomainSettings,
+            DOMAIN_SECTIONS.values(),
+            sliding_block={"num_orderings": 3},
+            furuta={"num_orderings": 1},
+        ),
     },
 }

@@ -91,6 +91,11 @@ def learner_keys(config: QueryEfficiencyConfig, upstream: Any) -> list[dict]:
                 if gate == "random_requests":
                     continue
                 for ordering in orderings_of(section):
+                    if ordering != "poc" and not (
+                        gate in (config.ordering_gates or config.gates)
+                        and protocol in (config.ordering_protocols or config.protocols)
+                    ):
+                        continue
                     for setting in gate_settings(section, gate, ordering):
                         for index in range(config.num_seeds):
                             keys.append(
@@ -114,6 +119,8 @@ def random_request_keys(config: QueryEfficiencyConfig, upstream: Any) -> list[di
     active = runs[runs["gate"].isin(PROBING_GATES)]
     keys = []
     for row in active.itertuples(index=False):
+        if config.random_request_gates and row.gate not in config.random_request_gates:
+            continue
         short = row.num_positions <= 3
         count = config.random_schedules_short if short else config.random_schedules_long
         for j in range(count):
@@ -186,8 +193,8 @@ def learner_config(section: DomainSettings) -> Any:
 def policy_factory(section: DomainSettings, protocol: str) -> tuple[Any, Any]:
     """``(make_policy, fit_config)``: BBB for the paper protocol, the original's ensemble for
     its own."""
-    from inference.svi import SVIConfig
     from models import BBBConfig, BBBPolicy, Thakur2019Config, Thakur2019Policy
+    from studies.uncertainty_reward.trial import svi_budget, thakur2019_budget
 
     if protocol == "thakur2019-code":
 
@@ -196,19 +203,13 @@ def policy_factory(section: DomainSettings, protocol: str) -> tuple[Any, Any]:
                 input_dim=input_dim, action_dim=action_dim, config=Thakur2019Config()
             )
 
-        return make_thakur, SVIConfig.thakur2019(num_epochs=section.thakur2019_epochs)
+        return make_thakur, thakur2019_budget(section)
     bbb = BBBConfig(hidden_sizes=tuple(section.hidden_sizes), init_scale=1e-3, noise_scale=0.01)
 
     def make_bbb(input_dim: int, action_dim: int) -> Any:
         return BBBPolicy(input_dim=input_dim, action_dim=action_dim, config=bbb)
 
-    fit_config = SVIConfig(
-        num_epochs=section.bnn_epochs,
-        batch_size=section.bnn_batch_size,
-        learning_rate=section.bnn_learning_rate,
-        final_learning_rate=section.bnn_final_learning_rate,
-    )
-    return make_bbb, fit_config
+    return make_bbb, svi_budget(section)
 
 
 def cached_fit(cache: Any) -> Any:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 from checks import check_choice, check_int, check_number
+from studies.budgets import paper_budgets
 from studies.config import study_config
 
 __all__ = [
@@ -116,6 +117,11 @@ class ScalingDomainSettings:
     bnn_epochs: int = 150
     """SVI epochs of BBB and MC-dropout."""
 
+    bnn_steps: int = 0
+    """A fixed number of Adam steps for BBB and MC-dropout instead of ``bnn_epochs`` (0: epochs,
+    whose steps grow with the data). The reproduction's budget: the same steps at any data size,
+    shown converged by the report's loss curves."""
+
     bnn_batch_size: int = 128
     """SVI minibatch size of BBB and MC-dropout."""
 
@@ -128,6 +134,14 @@ class ScalingDomainSettings:
     thakur2019_epochs: int = 50
     """Epochs of the thakur2019 preset (20 minibatches each; its step size 1e-3 times the
     candidate's factor)."""
+
+    thakur2019_steps: int = 0
+    """A fixed number of Adam steps of the thakur2019 preset, on minibatches of
+    ``thakur2019_batch_size`` rows, instead of ``thakur2019_epochs`` of the original's 20
+    minibatches (0: epochs; both the steps and the rows per step then grow with the data)."""
+
+    thakur2019_batch_size: int = 256
+    """Rows per minibatch of the thakur2019 preset when ``thakur2019_steps`` is set."""
 
     ensemble_members: int = 5
     """Members of the deep ensemble."""
@@ -192,6 +206,9 @@ class ScalingDomainSettings:
             ("bnn_epochs", 1),
             ("bnn_batch_size", 1),
             ("thakur2019_epochs", 1),
+            ("bnn_steps", 0),
+            ("thakur2019_steps", 0),
+            ("thakur2019_batch_size", 1),
             ("ensemble_members", 2),
             ("ensemble_steps", 1),
             ("ensemble_batch_size", 1),
@@ -440,10 +457,28 @@ PROFILES: dict[str, dict] = {
     "paper": {
         "num_seeds": 5,
         "domains": list(DOMAINS),
-        "sliding_block": {"num_windows": [200, 2000, 20000]},
-        "furuta": {"num_windows": [200, 2000, 20000]},
-        "half_cheetah": {"num_windows": [200, 2000, 20000]},
-        "swimmer": {"num_windows": [200, 2000, 20000]},
+        # The paper's Fig. 2 compares the GP with BBB: the GPs, BBB, MC-dropout and the deep
+        # ensemble run here; the thakur2019 ensemble (25 members: about 70 CPU-s a fit at its
+        # 8,000 steps on HalfCheetah, twice per trial for the tuning) is left to the other two
+        # studies. On the MuJoCo domains the sparse GP takes 128 inducing points and minibatches
+        # of 256 (the uncertainty study's 256 and 1,024 cost 0.27 CPU-s a step on HalfCheetah,
+        # 0.033 here: python -m benchmarks.bench_convergence and benchmarks/README.md).
+        **paper_budgets(
+            ScalingDomainSettings,
+            DOMAIN_SECTIONS.values(),
+            **{
+                name: {
+                    "num_windows": [200, 2000, 20000],
+                    "families": [f for f in FAMILIES if f != "thakur2019"],
+                    **(
+                        {"sparse_gp_inducing": 128, "sparse_gp_batch_size": 256}
+                        if name in ("half_cheetah", "swimmer")
+                        else {}
+                    ),
+                }
+                for name in DOMAIN_SECTIONS.values()
+            },
+        ),
         "bootstrap_resamples": 2000,
     },
 }

@@ -162,11 +162,35 @@ TUNING = TableSchema(
         Column("fit_failed", "bool", "the fit's loss stopped being finite"),
         Column("validation_mse", "float", "validation MSE of the predictive mean", nullable=True),
         Column("validation_nll", "float", "validation Gaussian NLL per window", nullable=True),
+        Column("fit_steps", "int", "optimiser steps the fit took (-1: the fit failed)"),
+        Column(
+            "late_improvement",
+            "float",
+            "the training loss's fall over the fit's last fifth of steps, as a share of its fall "
+            "from the first fifth to the last (near 0: converged; missing: no fall, or no fit)",
+            nullable=True,
+        ),
         Column("fit_time_s", "float", "wall time of the fit", "s", nullable=True, timing=True),
         Column("selected", "bool", "the candidate the trial kept"),
         Column("selection_metric", "str", "what chose it: mse or nll"),
     ),
     keys=(*_KEYS, "candidate"),
+)
+
+LOSS_CURVES = TableSchema(
+    NAME,
+    "loss_curves",
+    "A tuning candidate's training loss in at most 50 points: each the mean loss of a run of "
+    "consecutive steps (inference.fit.loss_curve), the evidence that a step budget sufficed.",
+    (
+        *_TRIAL_KEYS,
+        Column("candidate", "int", "candidate number"),
+        Column("model", "str", "the policy class fitted"),
+        Column("point", "int", "point number along the curve"),
+        Column("step", "int", "the last optimiser step of the point's run of steps", "steps"),
+        Column("loss", "float", "mean training loss over the point's steps (the routine's own)"),
+    ),
+    keys=(*_KEYS, "candidate", "point"),
 )
 
 SLOPES = TableSchema(
@@ -217,4 +241,4 @@ GP_VS_BNN = TableSchema(
     keys=("domain", "num_windows", "evaluation", "window"),
 )
 
-SCHEMAS = (ACCURACY, COST, TUNING, SLOPES, GP_VS_BNN)
+SCHEMAS = (ACCURACY, COST, TUNING, LOSS_CURVES, SLOPES, GP_VS_BNN)

@@ -38,6 +38,7 @@ from studies.study import TrialContext, TrialOutput
 from studies.uncertainty_reward.trial import (
     _cached_arrays,
     controller_act,
+    convergence_record,
     expert_reference,
     make_domain,
     make_policy,
@@ -276,6 +277,7 @@ def fit_measured(
             "peak_memory_mb": peak_kib / 1024.0,
             "memory_method": method,
             "solver_used": str(result.details.get("solver_used", "none")),
+            **convergence_record(result),
         }
 
     if cache is None:
@@ -459,9 +461,23 @@ def run_trial(config: ScalingConfig, key: dict, context: TrialContext) -> TrialO
         family, section, config, inputs.shape[1], targets.shape[1], num_windows
     )
     warm_up(candidates[0], inputs, targets)
-    tuning_rows, fitted = [], []
+    tuning_rows, fitted, curves = [], [], []
     for candidate in candidates:
-        fit_seed = derive_seed(context.seed, "fit", candidate.index)
+        if candidate.model == "sparse_gp":
+            # The exact_gp family's sparse fallback above exact_gp_max_points is the sparse_gp
+            # family's fit: one seed for both (not the trial's, which names the family), so the
+            # content cache serves the second from the first instead of fitting it again.
+            fit_seed = derive_seed(
+                config.seed,
+                "sparse_gp_fit",
+                domain_name,
+                window,
+                num_windows,
+                seed_index,
+                candidate.index,
+            )
+        else:
+            fit_seed = derive_seed(context.seed, "fit", candidate.index)
         try:
             policy, record = fit_measured(candidate, inputs, targets, seed=fit_seed, cache=cache)
         except NonFiniteLossError:
@@ -485,9 +501,25 @@ def run_trial(config: ScalingConfig, key: dict, context: TrialContext) -> TrialO
                 "fit_failed": policy is None,
                 "validation_mse": mse,
                 "validation_nll": nll,
+                "fit_steps": -1 if record is None else int(record["num_steps"]),
+                "late_improvement": np.nan
+                if record is None or record.get("late_improvement") is None
+                else float(record["late_improvement"]),
                 "fit_time_s": math.nan if record is None else float(record["wall_time_s"]),
             }
         )
+        if record is not None and record.get("loss_curve"):
+            curves.append(
+                pd.DataFrame(
+                    {
+                        "candidate": candidate.index,
+                        "model": candidate.model,
+                        "point": np.arange(len(record["loss_curve"]), dtype=np.int64),
+                        "step": np.asarray(record["loss_curve_steps"], dtype=np.int64),
+                        "loss": np.asarray(record["loss_curve"], dtype=float),
+                    }
+                )
+            )
     finite = [item for item in fitted if item[1] is not None and math.isfinite(item[3])]
     if not finite:
         raise RuntimeError(f"{family}: every tuning candidate failed to fit or to score")
@@ -652,5 +684,20 @@ def run_trial(config: ScalingConfig, key: dict, context: TrialContext) -> TrialO
     )
     cost["num_inducing"] = cost["num_inducing"].astype("Int64")
     return TrialOutput(
-        tables={"accuracy": pd.DataFrame(accuracy_rows), "cost": cost, "tuning": tuning}
+        tables={
+            "accuracy": pd.DataFrame(accuracy_rows),
+            "cost": cost,
+            "tuning": tuning,
+            "loss_curves": pd.concat(curves, ignore_index=True)
+            if curves
+            else pd.DataFrame(
+                {
+                    "candidate": np.array([], np.int64),
+                    "model": np.array([], object),
+                    "point": np.array([], np.int64),
+                    "step": np.array([], np.int64),
+                    "loss": np.array([], float),
+                }
+            ),
+        }
     )

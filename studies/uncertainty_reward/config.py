@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 from checks import check_choice, check_int, check_number
+from studies.budgets import paper_budgets
 from studies.config import study_config
 
 __all__ = [
@@ -127,6 +128,11 @@ class DomainSettings:
     bnn_epochs: int = 150
     """SVI epochs of BBB and MC-dropout."""
 
+    bnn_steps: int = 0
+    """A fixed number of Adam steps for BBB and MC-dropout instead of ``bnn_epochs`` (0: epochs,
+    whose steps grow with the data). The reproduction's budget: the same steps at any data size,
+    shown converged by the report's loss curves."""
+
     bnn_batch_size: int = 128
     """SVI minibatch size of BBB and MC-dropout."""
 
@@ -139,6 +145,14 @@ class DomainSettings:
     thakur2019_epochs: int = 50
     """Epochs of the thakur2019 preset (the original's 20 minibatches per epoch; it trained
     10001)."""
+
+    thakur2019_steps: int = 0
+    """A fixed number of Adam steps of the thakur2019 preset, on minibatches of
+    ``thakur2019_batch_size`` rows, instead of ``thakur2019_epochs`` of the original's 20
+    minibatches (0: epochs; both the steps and the rows per step then grow with the data)."""
+
+    thakur2019_batch_size: int = 256
+    """Rows per minibatch of the thakur2019 preset when ``thakur2019_steps`` is set."""
 
     ensemble_members: int = 5
     """Members of the deep ensemble."""
@@ -232,6 +246,9 @@ class DomainSettings:
             ("bnn_epochs", 1),
             ("bnn_batch_size", 1),
             ("thakur2019_epochs", 1),
+            ("bnn_steps", 0),
+            ("thakur2019_steps", 0),
+            ("thakur2019_batch_size", 1),
             ("ensemble_members", 2),
             ("ensemble_steps", 1),
             ("ensemble_batch_size", 1),
@@ -504,23 +521,16 @@ PROFILES: dict[str, dict] = {
             "num_eval_episodes": 3,
         },
     },
+    # The reproduction (python -m studies reproduce): every domain and family, five seeds, and
+    # the step budgets of studies.budgets (the same steps at any data size, instead of epochs).
     "paper": {
         "num_seeds": 5,
         "domains": list(DOMAINS),
-        "sliding_block": {
-            "bnn_epochs": 300,
-            "thakur2019_epochs": 300,
-            "exact_gp_steps": 100,
-            "sparse_gp_steps": 1000,
-            "ensemble_steps": 2000,
-        },
-        "furuta": {
-            "families": list(FAMILIES),
-            "bnn_epochs": 100,
-            "thakur2019_epochs": 100,
-            "ensemble_steps": 3000,
-            "num_eval_episodes": 8,
-        },
+        **paper_budgets(
+            DomainSettings,
+            DOMAIN_SECTIONS.values(),
+            furuta={"families": list(FAMILIES), "num_eval_episodes": 8},
+        ),
         "bootstrap_resamples": 2000,
     },
 }

@@ -131,10 +131,35 @@ FITS = TableSchema(
         Column("fit_method", "str", "the fitting routine"),
         Column("fit_steps", "int", "optimiser steps taken"),
         Column("final_loss", "float", "the fit's last loss", nullable=True),
+        Column(
+            "late_improvement",
+            "float",
+            "the loss's fall over the fit's last fifth of steps, as a share of its fall from the "
+            "first fifth to the last (near 0: converged; missing: the loss did not fall or "
+            "fewer than 5 steps)",
+            nullable=True,
+        ),
         Column("fit_time_s", "float", "time the fit took", "s", timing=True),
         Column("cache_hit", "bool", "the fit came from the cache", timing=True),
     ),
     keys=(*_GROUP_KEYS, "seed_index"),
+)
+
+LOSS_CURVES = TableSchema(
+    NAME,
+    "loss_curves",
+    "A fit's training loss in at most 50 points: each the mean loss of a run of consecutive "
+    "steps (inference.fit.loss_curve), the evidence that a step budget sufficed.",
+    (
+        *_TRIAL_KEYS,
+        _SEED,
+        Column("model", "str", "the policy class fitted"),
+        Column("fit_method", "str", "the fitting routine (its loss's kind)"),
+        Column("point", "int", "point number along the curve"),
+        Column("step", "int", "the last optimiser step of the point's run of steps", "steps"),
+        Column("loss", "float", "mean training loss over the point's steps (the routine's own)"),
+    ),
+    keys=(*_GROUP_KEYS, "seed_index", "point"),
 )
 
 CALIBRATION = TableSchema(
@@ -272,4 +297,13 @@ SIGNALS = TableSchema(
     keys=(*_GROUP_KEYS, "signal"),
 )
 
-SCHEMAS = (EPISODES, FITS, CALIBRATION, CALIBRATION_STATES, CORRELATION, DETECTION, SIGNALS)
+SCHEMAS = (
+    EPISODES,
+    FITS,
+    LOSS_CURVES,
+    CALIBRATION,
+    CALIBRATION_STATES,
+    CORRELATION,
+    DETECTION,
+    SIGNALS,
+)

@@ -181,6 +181,36 @@ def demonstration_windows(
     return inputs, targets
 
 
+def svi_budget(section: Any) -> Any:
+    """The SVI config of BBB and MC-dropout from a study section's ``bnn_*`` fields: a fixed
+    number of steps where ``bnn_steps`` is set, else ``bnn_epochs`` passes over the data."""
+    from inference.svi import SVIConfig
+
+    return SVIConfig(
+        num_epochs=section.bnn_epochs,
+        num_steps=section.bnn_steps or None,
+        batch_size=section.bnn_batch_size,
+        learning_rate=section.bnn_learning_rate,
+        final_learning_rate=section.bnn_final_learning_rate,
+    )
+
+
+def thakur2019_budget(section: Any) -> Any:
+    """The original code's SVI config from a section's ``thakur2019_*`` fields: its
+    ``thakur2019_epochs`` of 20 minibatches, or, where ``thakur2019_steps`` is set, that many
+    steps on minibatches of ``thakur2019_batch_size`` rows (its optimiser, ELBO and snapshot
+    rule kept)."""
+    from inference.svi import SVIConfig
+
+    if not section.thakur2019_steps:
+        return SVIConfig.thakur2019(num_epochs=section.thakur2019_epochs)
+    return SVIConfig.thakur2019(
+        num_steps=section.thakur2019_steps,
+        num_minibatches=None,
+        batch_size=section.thakur2019_batch_size,
+    )
+
+
 def make_policy(
     family: str, section: DomainSettings, input_dim: int, action_dim: int, num_windows: int
 ) -> tuple[str, Any, Any]:
@@ -193,7 +223,6 @@ def make_policy(
     """
     from inference.ensemble import DeepEnsembleFitConfig
     from inference.gp import ExactGPFitConfig, SparseGPFitConfig
-    from inference.svi import SVIConfig
     from models import (
         BBBConfig,
         BBBPolicy,
@@ -209,12 +238,7 @@ def make_policy(
     )
 
     dims = {"input_dim": input_dim, "action_dim": action_dim}
-    svi = SVIConfig(
-        num_epochs=section.bnn_epochs,
-        batch_size=section.bnn_batch_size,
-        learning_rate=section.bnn_learning_rate,
-        final_learning_rate=section.bnn_final_learning_rate,
-    )
+    svi = svi_budget(section)
     hidden = tuple(section.hidden_sizes)
     if family == "bbb":
         config = BBBConfig(
@@ -229,7 +253,7 @@ def make_policy(
         config = MCDropoutConfig(hidden_sizes=hidden, noise_scale=0.01)
         return "mc_dropout", MCDropoutPolicy(**dims, config=config), svi
     if family == "thakur2019":
-        fit_config = SVIConfig.thakur2019(num_epochs=section.thakur2019_epochs)
+        fit_config = thakur2019_budget(section)
         return "thakur2019", Thakur2019Policy(**dims, config=Thakur2019Config()), fit_config
     if family == "exact_gp" and num_windows <= section.exact_gp_max_points:
         return "exact_gp", ExactGPPolicy(**dims), ExactGPFitConfig(max_steps=section.exact_gp_steps)
@@ -250,6 +274,23 @@ def make_policy(
     raise ValueError(f"unknown policy family {family!r}")
 
 
+def _float_or_nan(value: Any) -> float:
+    return np.nan if value is None else float(value)
+
+
+def convergence_record(result: Any) -> dict[str, Any]:
+    """What a fit's record keeps of its loss path: a 50-point curve and its late improvement
+    (:func:`inference.fit.late_improvement`), the evidence that a step budget sufficed."""
+    from inference.fit import late_improvement, loss_curve
+
+    steps, losses = loss_curve(result.losses)
+    return {
+        "loss_curve_steps": steps,
+        "loss_curve": losses,
+        "late_improvement": late_improvement(result.losses),
+    }
+
+
 def fit_policy(
     policy: Any, fit_config: Any, inputs: np.ndarray, targets: np.ndarray, *, seed: int, cache: Any
 ) -> tuple[Any, dict[str, Any]]:
@@ -265,6 +306,7 @@ def fit_policy(
             "num_steps": int(result.num_steps),
             "final_loss": float(final) if math.isfinite(final) else None,
             "wall_time_s": float(result.wall_time_s),
+            **convergence_record(result),
         }
 
     if cache is None:
@@ -894,10 +936,20 @@ def run_trial(config: UncertaintyRewardConfig, key: dict, context: TrialContext)
                 "final_loss": np.nan
                 if record["final_loss"] is None
                 else float(record["final_loss"]),
+                "late_improvement": _float_or_nan(record.get("late_improvement")),
                 "fit_time_s": float(fit_time),
                 "cache_hit": bool(record["cache_hit"]),
             }
         ]
+    )
+    loss_curves = pd.DataFrame(
+        {
+            "model": model,
+            "fit_method": str(record["method"]),
+            "point": np.arange(len(record.get("loss_curve", ())), dtype=np.int64),
+            "step": np.asarray(record.get("loss_curve_steps", ()), dtype=np.int64),
+            "loss": np.asarray(record.get("loss_curve", ()), dtype=float),
+        }
     )
     artifacts = {"posterior_predictive.npz": artifact}
     if config.filmstrip_frames and setting == "single" and seed_index == 0:
@@ -915,6 +967,7 @@ def run_trial(config: UncertaintyRewardConfig, key: dict, context: TrialContext)
         tables={
             "episodes": episode_rows,
             "fits": fits,
+            "loss_curves": loss_curves,
             "calibration": calibration,
             "calibration_states": states,
         },

@@ -179,6 +179,48 @@ def test_bad_settings_are_one_line_errors():
         config_with(("protocols", ["other"]))
 
 
+def test_orderings_run_only_the_gates_and_protocols_named_for_them():
+    import pandas as pd
+
+    from studies.query_efficiency.trial import learner_keys, random_request_keys
+
+    config = config_with(
+        ("ordering_gates", ["detector", "naive"]),
+        ("ordering_protocols", ["paper"]),
+        ("random_request_gates", ["detector"]),
+    )
+    keys = learner_keys(config, None)
+    on_orderings = {(k["gate"], k["protocol"]) for k in keys if k["ordering"] != "poc"}
+    assert on_orderings == {("detector", "paper"), ("naive", "paper")}
+    on_poc = {(k["gate"], k["protocol"]) for k in keys if k["ordering"] == "poc"}
+    assert len(on_poc) == len(config.gates) - 1 + len(config.gates) - 1  # both protocols
+    # Without the knobs every gate and protocol also runs on the orderings.
+    every = {(k["gate"], k["protocol"], k["ordering"]) for k in learner_keys(SMOKE, None)}
+    assert ("conformal", "thakur2019-code", "random-0") in every
+    runs = pd.DataFrame(
+        [
+            {
+                "domain": "SlidingBlock",
+                "protocol": "paper",
+                "gate": gate,
+                "setting": "s",
+                "ordering": ordering,
+                "seed_index": 0,
+                "num_positions": positions,
+            }
+            for gate in ("detector", "conformal")
+            for ordering, positions in (("poc", 3), ("random-0", 3))
+        ]
+    )
+    schedules = random_request_keys(config, {"runs": runs})
+    matched = {(k["setting"].split(":")[0], k["ordering"]) for k in schedules}
+    assert matched == {("detector", "poc"), ("detector", "random-0")}
+    with pytest.raises(ConfigError, match="random_request_gates"):
+        config_with(("random_request_gates", ["naive"]))
+    with pytest.raises(ConfigError, match="ordering_gates"):
+        config_with(("gates", ["detector", "naive"]), ("ordering_gates", ["oracle"]))
+
+
 def test_every_domain_and_the_paper_profile_resolve():
     paper = config_with(profile="paper")
     assert set(paper.domains) == {"SlidingBlock", "Furuta", "HalfCheetah", "Swimmer"}

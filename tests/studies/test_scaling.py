@@ -79,6 +79,18 @@ def test_the_exact_gp_gives_way_to_the_sparse_gp_above_its_limit_and_says_so(smo
             assert row["solver"] == "cholesky" and row["solver_used"] == "cholesky"
         assert pd.isna(row["num_inducing"]) == (row["model"] != "sparse_gp")
         assert row["memory_method"] in ("vmhwm_reset", "ru_maxrss_delta")
+    # Above the limit the exact_gp family's fallback is the sparse_gp family's very fit (one
+    # seed for both), so the cache serves one from the other.
+    tuning = smoke.tables["tuning"]
+    keys = ["domain", "window", "num_windows", "seed_index", "candidate"]
+    fallback = tuning[(tuning["family"] == "exact_gp") & (tuning["model"] == "sparse_gp")]
+    sparse = tuning[tuning["family"] == "sparse_gp"]
+    pairs = fallback.merge(sparse, on=keys, suffixes=("_exact", "_sparse"))
+    assert len(pairs) == len(fallback) > 0
+    assert np.allclose(pairs["validation_mse_exact"], pairs["validation_mse_sparse"])
+    assert (
+        pairs["late_improvement_exact"].fillna(-1) == pairs["late_improvement_sparse"].fillna(-1)
+    ).all()
 
 
 def test_the_smoke_aggregates_have_slopes_and_the_claim_per_k(smoke):

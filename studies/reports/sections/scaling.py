@@ -19,6 +19,7 @@ from studies.reports.model import Figure, Section, Statistic, Table
 from studies.reports.sections.common import format_interval as _fmt
 from studies.reports.sections.common import interval as _interval
 from studies.reports.sections.common import table as _table
+from studies.reports.sections.training import budget_text, training_section
 from studies.store import RunResult
 
 DOMAIN_SECTIONS = {
@@ -585,7 +586,18 @@ def sections(run: RunResult) -> Sequence[Section]:
         figures=tuple(cost_figures),
     )
     fairness = Section("How the comparison was kept fair", prose=tuple(_fairness(run)))
-    return [accuracy_section, cost_section, fairness]
+    out = [accuracy_section, cost_section, fairness]
+    config = run.manifest["config"]
+    training = training_section(
+        _table(run, "tuning"),
+        _table(run, "loss_curves"),
+        budget_text=budget_text(config, DOMAIN_SECTIONS),
+        keys=["domain", "family", "num_windows"],
+        domains=list(config["domains"]),
+    )
+    if training is not None:
+        out.append(training)
+    return out
 
 
 def claims(run: RunResult):

@@ -20,6 +20,7 @@ from studies.reports.sections.common import finite_number as _number
 from studies.reports.sections.common import format_interval as _fmt
 from studies.reports.sections.common import interval as _interval
 from studies.reports.sections.common import table as _table
+from studies.reports.sections.training import budget_text, training_section
 from studies.store import RunResult
 
 DOMAIN_SECTIONS = {
@@ -781,6 +782,15 @@ def sections(run: RunResult) -> list[Section]:
     calibration = _calibration_section(run, episodes)
     if calibration is not None:
         out.append(calibration)
+    training = training_section(
+        _table(run, "fits"),
+        _table(run, "loss_curves"),
+        budget_text=budget_text(config, DOMAIN_SECTIONS),
+        keys=["domain", "family", "setting"],
+        domains=list(config["domains"]),
+    )
+    if training is not None:
+        out.append(training)
     return out
 
 
