@@ -5,8 +5,10 @@
 ignored by git), all sharing one content cache, so a fit or an evaluation that two studies (or
 two gates) need is done once. ``--max-minutes`` bounds the whole sitting: each study gets what is
 left of it, no trial starts after it, and the trials in flight finish; rerunning the same command
-resumes every run where it stopped (finished trials are never redone). When every run is
-complete it publishes them under ``OUT`` (by default ``reports/paper/``, committed):
+resumes every run where it stopped (finished trials are never redone). Every run that is complete
+is published under ``OUT`` (by default ``reports/paper/``, committed), so a reproduction that
+takes several sittings shows its finished studies while the others still run; the README lists
+those as not measured yet:
 
     OUT/<study>/run.json, manifest.json   the run's identity and provenance (machine, commit,
                                           per-trial wall and CPU times)
@@ -19,12 +21,14 @@ complete it publishes them under ``OUT`` (by default ``reports/paper/``, committ
 A published study directory is a run directory without its ``trials/``, so
 :func:`studies.store.load_run` and the notebooks read it like any run.
 
-Exit status: 0 published; 1 some trial failed (the runs are kept, nothing is published); 3
-stopped by ``--max-minutes`` with trials left (rerun to resume).
+Exit status: 0 every run complete (and published); 1 some trial failed (the runs are kept, the
+failed ones are not published); 3 stopped by ``--max-minutes`` with trials left (rerun to
+resume).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import time
@@ -60,7 +64,7 @@ class ReproductionSummary:
     Attributes:
         runs: each study's sitting, in order (studies the time limit left unstarted are absent).
         not_started: studies the time limit left unstarted.
-        published: the README written under ``OUT`` (``None`` until every run is complete).
+        published: the README written under ``OUT`` (``None`` until a run is complete).
         wall_time_s: this sitting's wall time.
         first_pass: the runs had fewer seeds than the profile's (``num_seeds``).
     """
@@ -80,7 +84,7 @@ class ReproductionSummary:
     def exit_code(self) -> int:
         if any(summary.failed for _, summary in self.runs):
             return EXIT_FAILED
-        return EXIT_OK if self.published is not None or self.complete else EXIT_INCOMPLETE
+        return EXIT_OK if self.complete else EXIT_INCOMPLETE
 
     def lines(self) -> list[str]:
         """A line per study, then the outcome."""
@@ -88,15 +92,15 @@ class ReproductionSummary:
         out += [f"{name}: not started (time limit); rerun to start it" for name in self.not_started]
         if self.published is not None:
             out.append(f"published: {self.published}")
-        elif self.complete and self.first_pass:
+        if self.complete and self.first_pass:
             out.append(
                 "first pass complete (not published): rerun without --num-seeds to finish; "
                 "python -m benchmarks.bench_reproduction projects the whole run's cost"
             )
         elif self.exit_code == EXIT_INCOMPLETE:
             out.append("incomplete: rerun the same command to resume")
-        else:
-            out.append("some trials failed: nothing published (see each run's failures/)")
+        elif self.exit_code == EXIT_FAILED:
+            out.append("some trials failed: those runs are not published (see their failures/)")
         return out
 
 
@@ -170,15 +174,41 @@ def reproduce(
         )
         summaries.append((study.name, summary))
     published = None
-    complete = not not_started and all(s.complete and not s.failed for _, s in summaries)
-    if complete and not first_pass:
-        published = publish([s.path for _, s in summaries], out)
+    finished = [s.path for _, s in summaries if s.complete and not s.failed]
+    if finished and not first_pass:
+        pending = [
+            (name, summary.line()) for name, summary in summaries if summary.path not in finished
+        ]
+        pending += [(name, "not started (time limit)") for name in not_started]
+        # The reproduction's other studies, run in other sittings (or not yet at all).
+        for name in REPRODUCTION_STUDIES:
+            manifest = runs_dir / name / "manifest.json"
+            if name in studies or not manifest.is_file():
+                continue
+            if (Path(out) / name / "run.json").is_file() and json.loads(manifest.read_text()).get(
+                "complete"
+            ):
+                continue  # published by an earlier sitting: publish keeps it
+            pending.append((name, _run_status(runs_dir / name)))
+        published = publish(finished, out, pending=pending)
     return ReproductionSummary(
         runs=tuple(summaries),
         not_started=tuple(not_started),
         published=published,
         wall_time_s=time.monotonic() - started,
         first_pass=first_pass,
+    )
+
+
+def _run_status(run_dir: Path) -> str:
+    """Where a run not resumed in this sitting stands, from its manifest."""
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    trials = manifest.get("trials", {})
+    seeds = manifest.get("config", {}).get("num_seeds")
+    status = "complete" if manifest.get("complete") else "not complete"
+    return (
+        f"{trials.get('done', 0)}/{trials.get('total', 0)} trials done, {status} "
+        f"({seeds} seeds; not resumed in this sitting): {run_dir}"
     )
 
 
@@ -202,8 +232,16 @@ def _copy_published(run_dir: Path, target: Path) -> None:
     shutil.rmtree(previous, ignore_errors=True)
 
 
-def publish(run_dirs: Sequence[Path | str], out: Path | str = DEFAULT_OUT) -> Path:
-    """Copy complete runs under ``out`` and write its index page and claims README.
+def publish(
+    run_dirs: Sequence[Path | str],
+    out: Path | str = DEFAULT_OUT,
+    *,
+    pending: Sequence[tuple[str, str]] = (),
+) -> Path:
+    """Copy complete runs under ``out`` and write its index page and claims README
+    (``pending``: ``(study, status)`` of the reproduction's studies not finished yet; a study
+    published by an earlier sitting and not among ``run_dirs`` is left as it is, unless it is
+    pending, when its stale copy is removed).
 
     Returns:
         The README's path.
@@ -228,7 +266,14 @@ def publish(run_dirs: Sequence[Path | str], out: Path | str = DEFAULT_OUT) -> Pa
         target = out / run.manifest["study"]
         _copy_published(run_dir, target)
         runs.append(load_run(target))
+    for name, _ in pending:
+        # A pending study's earlier copy is of a config or a run that is being redone.
+        shutil.rmtree(out / name, ignore_errors=True)
+    named = {run.manifest["study"] for run in runs}
+    for extra in sorted(p for p in out.iterdir() if p.is_dir() and (p / "run.json").is_file()):
+        if extra.name not in named and extra.name not in dict(pending):
+            runs.append(load_run(extra))
     write_index(out, out / "index.html")
     readme = out / "README.md"
-    atomic_write_text(readme, claims_markdown(runs, base=out))
+    atomic_write_text(readme, claims_markdown(runs, base=out, pending=pending))
     return readme

@@ -92,9 +92,12 @@ def _trial_seconds(run: RunResult, field: str) -> float:
     return float(sum(r.get(field) or 0.0 for r in records))
 
 
-def claims_markdown(runs: Sequence[RunResult], *, base: Path | str) -> str:
+def claims_markdown(
+    runs: Sequence[RunResult], *, base: Path | str, pending: Sequence[tuple[str, str]] = ()
+) -> str:
     """The reproduction's README: every run's claims, provenance and time; links relative to
-    ``base`` (the directory the README is written to)."""
+    ``base`` (the directory the README is written to). ``pending``: ``(study, where its run
+    stands)`` for each study of the reproduction not finished yet, listed as not measured."""
     rows = []
     for run in runs:
         manifest = run.manifest
@@ -115,4 +118,8 @@ def claims_markdown(runs: Sequence[RunResult], *, base: Path | str) -> str:
                 "claims": study_claims(run),
             }
         )
-    return _environment().get_template("paper_readme.md").render(runs=rows)
+    return (
+        _environment()
+        .get_template("paper_readme.md")
+        .render(runs=rows, pending=[{"study": name, "status": status} for name, status in pending])
+    )

@@ -91,6 +91,21 @@ def test_a_spent_time_limit_starts_nothing_and_publishes_nothing(tmp_path):
     assert summary.lines()[-1] == "incomplete: rerun the same command to resume"
 
 
+def test_a_finished_study_is_published_while_others_are_pending(reproduced, tmp_path):
+    root, _ = reproduced
+    out = tmp_path / "paper"
+    readme = publish([root / "runs" / "toy"], out, pending=[("scaling", "3/10 trials done")])
+    text = readme.read_text()
+    assert "## toy" in text and "**not measured** (its run is not finished)" in text
+    assert "- `scaling`: 3/10 trials done" in text
+    # A later sitting that publishes nothing new keeps the earlier copy and drops the notice.
+    (out / "scaling").mkdir()  # a stale copy of a pending study goes
+    readme = publish([], out, pending=[("scaling", "9/10 trials done")])
+    assert "## toy" in readme.read_text() and not (out / "scaling").exists()
+    readme = publish([root / "runs" / "toy"], out)
+    assert "Not finished yet" not in readme.read_text()
+
+
 def test_publishing_refuses_an_incomplete_run(reproduced, tmp_path):
     root, _ = reproduced
     with pytest.raises(RunError, match="not a run directory"):
