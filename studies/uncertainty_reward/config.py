@@ -471,6 +471,8 @@ class UncertaintyRewardConfig:
         return getattr(self, DOMAIN_SECTIONS[domain])
 
 
+_WITHOUT_EXACT_GP = [f for f in FAMILIES if f != "exact_gp"]
+
 PROFILES: dict[str, dict] = {
     # Tiny budgets: the tests run it; what it measures is not meant to be read.
     "smoke": {
@@ -521,15 +523,21 @@ PROFILES: dict[str, dict] = {
             "num_eval_episodes": 3,
         },
     },
-    # The reproduction (python -m studies reproduce): every domain and family, five seeds, and
-    # the step budgets of studies.budgets (the same steps at any data size, instead of epochs).
+    # The reproduction (python -m studies reproduce): every domain, five seeds, and the step
+    # budgets of studies.budgets (the same steps at any data size, instead of epochs). Every
+    # family runs on every domain except the exact GP where its data outgrow
+    # exact_gp_max_points (Furuta: 8,000 windows and more; MuJoCo: 5,000 and more): there the
+    # exact_gp family would fit the sparse GP the sparse_gp family already fits, under another
+    # name and seed (30 of 240 trials, about 50 CPU-minutes of sparse-GP fits and rollouts).
     "paper": {
         "num_seeds": 5,
         "domains": list(DOMAINS),
         **paper_budgets(
             DomainSettings,
             DOMAIN_SECTIONS.values(),
-            furuta={"families": list(FAMILIES), "num_eval_episodes": 8},
+            furuta={"families": _WITHOUT_EXACT_GP, "num_eval_episodes": 8},
+            half_cheetah={"families": _WITHOUT_EXACT_GP},
+            swimmer={"families": _WITHOUT_EXACT_GP},
         ),
         "bootstrap_resamples": 2000,
     },

@@ -18,6 +18,7 @@ from studies.uncertainty_reward import aggregate, detection_settings
 from studies.uncertainty_reward.analysis import correlation_table, detection_table
 from studies.uncertainty_reward.config import (
     DOMAIN_SECTIONS,
+    FAMILIES,
     DomainSettings,
     FurutaSettings,
     SlidingBlockSettings,
@@ -384,7 +385,16 @@ def test_all_four_domains_are_reachable_and_their_contexts_have_experts():
                 assert context in {e.context for e in evaluation}
         for item in evaluation:
             assert domain.make_expert(item.context).context == item.context
-        assert set(section.families) == set(paper.sliding_block.families)
+    # The exact GP runs where it is exact; elsewhere the sparse_gp family is the GP (the
+    # exact_gp family would fit the same sparse GP again under another name).
+    for name in DOMAIN_SECTIONS:
+        section = paper.section(name)
+        domain = make_domain(name, section)
+        assert set(section.families) - {"exact_gp"} == set(FAMILIES) - {"exact_gp"}, name
+        largest = max(len(training_contexts(domain, section, s)) for s in ("single", "set")) * (
+            section.demos_per_context * domain.horizon
+        )
+        assert ("exact_gp" in section.families) == (largest <= section.exact_gp_max_points), name
 
 
 @pytest.mark.slow
