@@ -7,10 +7,12 @@ fits took. Trials are grouped into cells (the trial key without its seed) and th
 stage, domain and family or gate. For each group it gives the trials done and the trials the full
 profile has, their CPU time, the share spent fitting (the rest is rollouts and evaluation), and a
 projection of the whole profile: each cell's mean CPU time per trial times its number of trials in
-the full config. A cell with no finished trial yet borrows its group's mean (marked
-``projected_from``), so run a first pass (``python -m studies reproduce --num-seeds 2``) before
-trusting the projection. The runner's own time (storing trials, tables, the manifest, reports)
-is each run's sittings' wall time times its workers, less its trials' wall time.
+the full config. The mean is over the trials that fitted: a trial whose fit the study's fit table
+marks as a cache hit (``trials_cached``) is left out where its cell has others. A cell with no
+finished trial yet borrows its group's mean (marked ``projected_from``), so run a first pass
+(``python -m studies reproduce --num-seeds 2``) before trusting the projection. The runner's own
+time (storing trials, tables, the manifest, reports) is each run's sittings' wall time times its
+workers, less its trials' wall time.
 
 CPU time is the measure because the reproduction may run while other work holds the cores; the
 projected wall time is the projected CPU time over ``--workers``, the fastest two busy workers
@@ -83,6 +85,42 @@ def _fit_seconds(run_dir: Path, study: str) -> dict[tuple[str, ...], float]:
     return dict(out)
 
 
+def _cached_trials(run_dir: Path, study: str) -> Any:
+    """A predicate on trial keys: whether any of the trial's fits was a cache hit (from the
+    study's fit table, matched on the key fields the table has). Such a trial cost a read
+    instead of a fit, so it is left out of its cell's mean CPU time where the cell has others;
+    a reproduction resumed after a change of profile reuses cached fits this way."""
+    import pandas as pd
+
+    name = FIT_TABLES.get(study)
+    path = run_dir / "tables" / f"{name}.parquet"
+    if name is None or not path.is_file():
+        return lambda key: False
+    frame = pd.read_parquet(path)
+    if "cache_hit" not in frame.columns:
+        return lambda key: False
+    hits = frame[frame["cache_hit"].astype(bool)]
+    known: dict[tuple[str, ...], set[tuple[str, ...]]] = {}
+
+    def cached(key: dict[str, Any]) -> bool:
+        fields = tuple(sorted(k for k in key if k in hits.columns))
+        if not fields or hits.empty:
+            return False
+        if fields not in known:
+            known[fields] = set(hits[list(fields)].astype(str).itertuples(index=False, name=None))
+        return tuple(str(key[f]) for f in fields) in known[fields]
+
+    return cached
+
+
+def _cell_mean(records: list[dict[str, Any]], cached: Any) -> tuple[float, int]:
+    """Mean CPU seconds per trial over the cell's trials that fitted (all of them if every one
+    was cached), and how many were cached."""
+    cold = [r for r in records if not cached(r["key"])]
+    used = cold or records
+    return sum(r.get("cpu_time_s") or 0.0 for r in used) / len(used), len(records) - len(cold)
+
+
 def _full_keys(study: Any, config: Any) -> dict[str, list[dict]]:
     """The full config's trial keys by stage; empty for a stage whose keys need its upstream's
     tables (it is projected from the trials found so far)."""
@@ -110,6 +148,7 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
     for record in done.values():
         stages[record["stage"]].append(record)
     full = _full_keys(study, config)
+    cached = _cached_trials(run_dir, study_name)
     rows: dict[tuple[str, ...], dict[str, Any]] = {}
 
     def row(group: tuple[str, ...]) -> dict[str, Any]:
@@ -123,6 +162,7 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
                 "wall_s_done": 0.0,
                 "cpu_s_projected": 0.0,
                 "cells_unmeasured": 0,
+                "trials_cached": 0,
             }
         return rows[group]
 
@@ -146,7 +186,8 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
             for cell, cell_records in by_cell.items():
                 entry = row(_group_of_cell(stage.name, cell))
                 entry["trials_total"] += round(len(cell_records) * scale)
-                mean = sum(r.get("cpu_time_s") or 0.0 for r in cell_records) / len(cell_records)
+                mean, num_cached = _cell_mean(cell_records, cached)
+                entry["trials_cached"] += num_cached
                 entry["cpu_s_projected"] += mean * len(cell_records) * scale
             continue
         full_cells: dict[str, int] = defaultdict(int)
@@ -157,7 +198,8 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
             entry["trials_total"] += count
             measured = by_cell.get(cell)
             if measured:
-                mean = sum(r.get("cpu_time_s") or 0.0 for r in measured) / len(measured)
+                mean, num_cached = _cell_mean(measured, cached)
+                entry["trials_cached"] += num_cached
             else:
                 entry["cells_unmeasured"] += 1
                 mean = None
@@ -256,9 +298,10 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         for row in study["rows"]:
             share = "–" if row["fit_share"] is None else f"{row['fit_share']:.0%}"
             mark = "" if row["projected_from"] == "measured cells" else " *"
+            cached = f" ({row['trials_cached']} cached)" if row["trials_cached"] else ""
             print(
                 f"| {study['study']} | {', '.join(row['group'])} | {row['trials_done']}/"
-                f"{row['trials_total']} | {_minutes(row['cpu_s_done'])} | {share} | "
+                f"{row['trials_total']}{cached} | {_minutes(row['cpu_s_done'])} | {share} | "
                 f"{_minutes(row['cpu_s_projected'])}{mark} |"
             )
             total_projected += row["cpu_s_projected"]

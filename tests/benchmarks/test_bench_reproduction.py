@@ -63,3 +63,49 @@ def test_a_missing_runs_dir_is_one_line(tmp_path, capsys):
     assert main(["--runs-dir", str(tmp_path / "none"), "--out", str(tmp_path / "p.json")]) == 2
     err = capsys.readouterr().err
     assert "is not a directory" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_trial_whose_fit_was_cached_is_left_out_of_its_cells_mean(
+    first_pass, tmp_path, monkeypatch
+):
+    import shutil
+
+    import pandas as pd
+
+    import benchmarks.bench_reproduction as bench
+
+    # A copy of the first pass, extended to the full smoke profile: two seeds per cell.
+    root = tmp_path / "full"
+    shutil.copytree(first_pass, root)
+    run_dir = root / "runs" / "toy"
+    reproduce(
+        studies=("toy",),
+        profile="smoke",
+        out=root / "paper",
+        runs_dir=root / "runs",
+        workers=1,
+        cache_dir=root / "cache",
+        progress=False,
+    )
+    records = [json.loads(p.read_text()) for p in run_dir.glob("trials/*/*/trial.json")]
+    estimates = [r for r in records if r["stage"] == "estimate"]
+    cell = bench._cell(estimates[0]["key"])
+    pair = [r for r in estimates if bench._cell(r["key"]) == cell]
+    assert len(pair) == 2
+    warm, cold = pair
+    # A fit table that marks the first trial's fit a cache hit (the toy study has none).
+    table = pd.DataFrame([{**warm["key"], "cache_hit": True}, {**cold["key"], "cache_hit": False}])
+    table.to_parquet(run_dir / "tables" / "fits.parquet")
+    monkeypatch.setitem(bench.FIT_TABLES, "toy", "fits")
+    before = {tuple(r["group"]): r for r in profile_study(run_dir, "toy", "smoke")["rows"]}
+    group = bench._group_of_cell("estimate", cell)
+    row = before[group]
+    assert row["trials_cached"] == 1 and row["trials_done"] == row["trials_total"]
+    others = [r for r in estimates if bench._group(r["stage"], r["key"]) == group and r not in pair]
+    expected = 2 * cold["cpu_time_s"] + sum(r["cpu_time_s"] for r in others)
+    assert row["cpu_s_projected"] == pytest.approx(expected)
+    # Without the fit table every trial counts.
+    monkeypatch.delitem(bench.FIT_TABLES, "toy")
+    plain = {tuple(r["group"]): r for r in profile_study(run_dir, "toy", "smoke")["rows"]}
+    assert plain[group]["trials_cached"] == 0
+    assert plain[group]["cpu_s_projected"] == pytest.approx(plain[group]["cpu_s_done"])
