@@ -202,9 +202,46 @@ REQUESTS = TableSchema(
         Column("context_reward_after", "float", "the same after", "reward"),
         Column("context_expert_reward", "float", "the expert's there", "reward"),
         Column("num_windows_added", "int", "labelled windows added", "windows"),
+        Column("num_windows", "int", "the fit's training windows (all requests so far)", "windows"),
+        Column("model", "str", "the family fitted: bbb (paper protocol) or thakur2019"),
+        Column("fit_method", "str", "the fitting routine (its loss's kind)"),
+        Column("fit_steps", "int", "optimiser steps the fit took", "steps"),
+        Column(
+            "late_improvement",
+            "float",
+            "the loss's fall over the fit's last fifth of steps, as a share of its fall from the "
+            "first fifth to the last (near 0: converged; missing: the loss did not fall or "
+            "fewer than 5 steps)",
+            nullable=True,
+        ),
         Column("fit_time_s", "float", "fit time", "s", timing=True),
+        Column(
+            "cache_hit",
+            "bool",
+            "the fit came from the cache (another gate's run fitted the same data and seed)",
+            timing=True,
+        ),
     ),
     keys=(*_KEY_NAMES, "request_index"),
+)
+
+LOSS_CURVES = TableSchema(
+    NAME,
+    "loss_curves",
+    "The training loss of each request's fit in at most 50 points: each the mean loss of a run "
+    "of consecutive steps (inference.fit.loss_curve), the evidence that the step budget "
+    "sufficed at every data size a run reaches.",
+    (
+        *_KEYS,
+        Column("request_index", "int", "0-based request number in the run"),
+        Column("model", "str", "the family fitted"),
+        Column("fit_method", "str", "the fitting routine (its loss's kind)"),
+        Column("num_windows", "int", "the fit's training windows", "windows"),
+        Column("point", "int", "point number along the curve"),
+        Column("step", "int", "the last optimiser step of the point's run of steps", "steps"),
+        Column("loss", "float", "mean training loss over the point's steps (the routine's own)"),
+    ),
+    keys=(*_KEY_NAMES, "request_index", "point"),
 )
 
 VISITS = TableSchema(
@@ -374,4 +411,15 @@ PROOF_OF_CONCEPT = TableSchema(
     keys=("domain", "protocol", "gate", "setting"),
 )
 
-SCHEMAS = (RUNS, REWARDS, REQUESTS, VISITS, TRACES, REPLAY, PAIRED, DETECTION, PROOF_OF_CONCEPT)
+SCHEMAS = (
+    RUNS,
+    REWARDS,
+    REQUESTS,
+    LOSS_CURVES,
+    VISITS,
+    TRACES,
+    REPLAY,
+    PAIRED,
+    DETECTION,
+    PROOF_OF_CONCEPT,
+)

@@ -21,10 +21,8 @@ random actions, 1: the expert's level), averaged over the evaluation contexts.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -212,36 +210,68 @@ def policy_factory(section: DomainSettings, protocol: str) -> tuple[Any, Any]:
     return make_bbb, svi_budget(section)
 
 
-def cached_fit(cache: Any) -> Any:
-    """A :data:`lfd.learner.FitPolicy` that serves a fit from the content cache when the same
-    policy class, settings, data and seed were fitted before (``models.io`` reloads it so that it
-    predicts bit-identically)."""
-    from lfd.learner import fit_in_place
+class RecordingFit:
+    """A :data:`lfd.learner.FitPolicy` that fits through the content cache (the fit the
+    uncertainty_reward study makes: a fit of the same policy class, settings, data and seed is
+    served from the cache, reloaded so that it predicts bit-identically) and keeps each fit's
+    record in call order, one per request: its steps, loss curve and late improvement."""
 
-    if cache is None:
-        return fit_in_place
-    from inference.fit import fit
-    from models.io import load_policy, save_policy
+    def __init__(self, cache: Any) -> None:
+        self.cache = cache
+        self.records: list[dict[str, Any]] = []
 
-    def fit_policy(policy: Any, inputs: np.ndarray, targets: np.ndarray, *, config: Any, seed: int):
-        def build(tmp: Path) -> None:
-            result = fit(policy, inputs, targets, config=config, seed=seed, progress=False)
-            save_policy(policy, tmp / "policy")
-            (tmp / "fit.json").write_text(json.dumps({"wall_time_s": result.wall_time_s}))
+    def __call__(
+        self, policy: Any, inputs: np.ndarray, targets: np.ndarray, *, config: Any, seed: int
+    ) -> Any:
+        from studies.uncertainty_reward.trial import fit_policy
 
-        parts = (
-            type(policy).__name__,
-            policy.input_dim,
-            policy.action_dim,
-            policy.config,
-            config,
-            inputs,
-            targets,
-            seed,
+        fitted, record = fit_policy(policy, config, inputs, targets, seed=seed, cache=self.cache)
+        self.records.append({**record, "model": _MODELS.get(type(policy).__name__, "?")})
+        return fitted
+
+
+_MODELS = {"BBBPolicy": "bbb", "Thakur2019Policy": "thakur2019"}
+"""The family of each policy class the protocols fit."""
+
+
+def fit_columns(records: Sequence[dict[str, Any]], num_requests: int) -> pd.DataFrame:
+    """The requests table's fit columns, one row per request, from :class:`RecordingFit`'s
+    records (a record missing a field, as a cache entry of an earlier version: its default)."""
+    if len(records) != num_requests:
+        raise RuntimeError(
+            f"query_efficiency: {len(records)} fits recorded for {num_requests} requests"
         )
-        return load_policy(cache.directory("fit", parts, build) / "policy")
+    return pd.DataFrame(
+        {
+            "model": [r["model"] for r in records],
+            "fit_method": [str(r.get("method", "")) for r in records],
+            "fit_steps": np.asarray([r.get("num_steps", 0) for r in records], dtype=np.int64),
+            "late_improvement": [
+                np.nan if r.get("late_improvement") is None else float(r["late_improvement"])
+                for r in records
+            ],
+            "cache_hit": [bool(r["cache_hit"]) for r in records],
+        }
+    )
 
-    return fit_policy
+
+def loss_curve_rows(records: Sequence[dict[str, Any]], num_windows: Sequence[int]) -> pd.DataFrame:
+    """The ``loss_curves`` rows of a run's fits (without the key columns)."""
+    frames = [
+        pd.DataFrame(
+            {
+                "request_index": np.int64(k),
+                "model": r["model"],
+                "fit_method": str(r.get("method", "")),
+                "num_windows": np.int64(n),
+                "point": np.arange(len(r.get("loss_curve", ())), dtype=np.int64),
+                "step": np.asarray(r.get("loss_curve_steps", ()), dtype=np.int64),
+                "loss": np.asarray(r.get("loss_curve", ()), dtype=float),
+            }
+        )
+        for k, (r, n) in enumerate(zip(records, num_windows, strict=True))
+    ]
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
 def make_gate(gate: str, setting: str, section: DomainSettings, protocol: str, ordering: str):
@@ -588,6 +618,7 @@ def run_domain_learner(
     if key["gate"] == "random_actions":
         return TrialOutput(tables=random_actions_tables(sequence, scorer, started))
     make_policy, fit_config = policy_factory(section, key["protocol"])
+    recorder = RecordingFit(context.cache)
     result = run_learner(
         domain,
         sequence,
@@ -597,7 +628,7 @@ def run_domain_learner(
         config=learner,
         seed=seed,
         eval_contexts=contexts,
-        fit_policy=cached_fit(context.cache),
+        fit_policy=recorder,
     )
     far = None
     if result.thresholds:
@@ -621,6 +652,14 @@ def run_domain_learner(
         schedule_seed=schedule_seed,
         keep_traces=key["ordering"] == "poc",
     )
+    requests = tables["requests"]
+    sizes = [r.dataset_size_after for r in result.ledger.requests]
+    requests["num_windows"] = np.asarray(sizes, dtype=np.int64)
+    for name, column in fit_columns(recorder.records, len(requests)).items():
+        requests[name] = column.to_numpy()
+    curves = loss_curve_rows(recorder.records, sizes)
+    if not curves.empty:
+        tables["loss_curves"] = curves
     if key["gate"] == "detector":
         tables["replay"] = replay_table(
             result,

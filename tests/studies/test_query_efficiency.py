@@ -75,6 +75,35 @@ def test_the_tables_agree_with_each_other(smoke):
 
 
 @pytest.mark.slow
+def test_every_request_keeps_its_fits_loss_curve_and_the_report_shows_the_distinct_fits(smoke):
+    requests, curves = smoke.tables["requests"], smoke.tables["loss_curves"]
+    keys = ["domain", "protocol", "gate", "setting", "ordering", "seed_index", "request_index"]
+    fits = requests.set_index(keys)
+    ends = curves.groupby(keys)["step"].max()
+    # One curve per request's fit, of at most 50 points, ending at the fit's last step.
+    assert set(ends.index) == set(fits.index)
+    assert (ends == fits.loc[ends.index, "fit_steps"]).all()
+    assert (curves.groupby(keys).size() <= 50).all()
+    assert (fits["num_windows"] >= fits["num_windows_added"]).all()
+    assert dict(zip(requests["protocol"], requests["model"], strict=True)) == {
+        "paper": "bbb",
+        "thakur2019-code": "thakur2019",
+    }
+    # Every gate's first request fits the same data with the same seed: one fit, the others
+    # served from the cache, with the same curve.
+    first = requests[(requests["request_index"] == 0) & (requests["ordering"] == "poc")]
+    for _, group in first.groupby(["domain", "protocol", "seed_index"]):
+        assert group["cache_hit"].sum() == len(group) - 1
+        shared = curves.merge(group[keys], on=keys).groupby(["gate", "setting"])["loss"]
+        assert len({tuple(v) for _, v in shared}) == 1
+    text = (smoke.path / "report" / "index.html").read_text(encoding="utf-8")
+    assert "Training budgets" in text
+    assert f"Of {int((~requests['cache_hit']).sum())} fits," in text
+    figure = smoke.path / "report" / "figures" / "training-budgets-loss-curves.png"
+    assert figure.is_file() and figure.stat().st_size > 1000
+
+
+@pytest.mark.slow
 def test_the_replay_of_a_runs_own_setting_is_exact(smoke):
     replay = smoke.tables["replay"]
     assert replay["is_replay"].all()

@@ -17,6 +17,7 @@ from studies.reports.figures import new_figure
 from studies.reports.model import Figure, Section, Statistic, Table
 from studies.reports.sections.common import finite_number as _finite
 from studies.reports.sections.common import table as _table
+from studies.reports.sections.training import budget_text, training_section
 from studies.store import RunResult
 
 PAPER_NUMBERS = pd.DataFrame(
@@ -385,7 +386,7 @@ def sections(run: RunResult) -> list[Section]:
                 "t interval and the exact sign-flip p-value.",
             )
         )
-    return [
+    out = [
         Section(
             "Query efficiency",
             prose=(asked, *_poc_prose(run)),
@@ -395,6 +396,40 @@ def sections(run: RunResult) -> list[Section]:
             notes=tuple(notes),
         )
     ]
+    training = _training(run, config)
+    if training is not None:
+        out.append(training)
+    return out
+
+
+_FAMILY_OF_PROTOCOL = {"paper": "bbb", "thakur2019-code": "thakur2019"}
+
+
+def _training(run: RunResult, config: dict) -> Section | None:
+    """The "Training budgets" section over the run's distinct fits: a fit served from the
+    cache (another gate's run fitted the same data with the same seed) repeats one already
+    shown, so it is left out of the curves and the counts."""
+    from studies.query_efficiency.config import DOMAIN_SECTIONS
+    from studies.query_efficiency.schemas import _KEY_NAMES
+
+    requests = _table(run, "requests")
+    curves = _table(run, "loss_curves")
+    if curves.empty or "late_improvement" not in requests:
+        return None
+    keys = [*_KEY_NAMES, "request_index"]
+    fresh = requests[~requests["cache_hit"].astype(bool)]
+    curves = curves.merge(fresh[keys], on=keys, how="inner")
+    families = [_FAMILY_OF_PROTOCOL[p] for p in config["protocols"]]
+    return training_section(
+        fresh.rename(columns={"model": "family"}),
+        curves.rename(columns={"model": "family"}),
+        budget_text=budget_text(config, DOMAIN_SECTIONS, families=families)
+        + " A run refits after every request from scratch, so the same budget meets every "
+        "data size from one context's demonstrations to all of them; colours are the request.",
+        keys=["domain", "family"],
+        domains=list(config["domains"]),
+        curve_ids=("request_index", "protocol", "gate", "ordering", "setting", "seed_index"),
+    )
 
 
 def _paired_text(row: pd.Series | None) -> str:

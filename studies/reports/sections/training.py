@@ -10,13 +10,15 @@ falling.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pandas as pd
 
 from studies.reports.figures import new_figure
 from studies.reports.model import Figure, Section, Table
 
-__all__ = ["LATE_IMPROVEMENT_BAR", "budget_text", "training_section"]
+__all__ = ["CURVE_IDS", "LATE_IMPROVEMENT_BAR", "budget_text", "training_section"]
 
 LATE_IMPROVEMENT_BAR = 0.05
 """A fit whose last fifth of steps still gained more than this share of the whole fit's gain
@@ -46,13 +48,17 @@ def _budget(section: dict, family: str) -> str:
     return "?"
 
 
-def budget_text(config: dict, sections: dict[str, str]) -> str:
+def budget_text(
+    config: dict, sections: dict[str, str], families: list[str] | None = None
+) -> str:
     """One paragraph naming each domain's budget per family, from a run's config
-    (``sections``: domain name to its config section's key)."""
+    (``sections``: domain name to its config section's key; ``families``: those named, where
+    the sections do not list theirs)."""
     parts = []
     for domain in config["domains"]:
         section = config[sections[domain]]
-        budgets = ", ".join(f"{f} {_budget(section, f)}" for f in section["families"])
+        named = families if families is not None else section["families"]
+        budgets = ", ".join(f"{f} {_budget(section, f)}" for f in named)
         parts.append(f"{domain}: {budgets}")
     return (
         "Each family's training budget per domain (steps: a fixed number of optimiser steps on "
@@ -86,7 +92,9 @@ def _summary(fits: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _curves_figure(curves: pd.DataFrame, domains: list[str], families: list[str]) -> Figure:
+def _curves_figure(
+    curves: pd.DataFrame, domains: list[str], families: list[str], curve_ids: tuple[str, ...]
+) -> Figure:
     figure, axes = new_figure(
         2.6 * len(families) + 0.6,
         2.2 * len(domains) + 0.4,
@@ -95,6 +103,10 @@ def _curves_figure(curves: pd.DataFrame, domains: list[str], families: list[str]
         squeeze=False,
     )
     colours: dict = {}
+    values_of_labels: dict = {}
+
+    def _value_of(handle: Any) -> Any:
+        return values_of_labels.get(handle.get_label())
     for i, domain in enumerate(domains):
         for j, family in enumerate(families):
             ax = axes[i][j]
@@ -103,7 +115,7 @@ def _curves_figure(curves: pd.DataFrame, domains: list[str], families: list[str]
                 ax.set_axis_off()
                 continue
             tails = []
-            ids = [c for c in rows.columns if c in _CURVE_IDS]
+            ids = [c for c in curve_ids if c in rows.columns]
             for key, curve in rows.groupby(ids, sort=False):
                 curve = curve.sort_values("step")
                 steps, loss = curve["step"].to_numpy(float), curve["loss"].to_numpy(float)
@@ -111,6 +123,8 @@ def _curves_figure(curves: pd.DataFrame, domains: list[str], families: list[str]
                 shade = dict(zip(ids, key if isinstance(key, tuple) else (key,), strict=True))
                 value = shade.get(ids[0]) if ids else None
                 label = None if value in colours else f"{ids[0]} {value}" if ids else None
+                if label is not None:
+                    values_of_labels[label] = value
                 colour = colours.setdefault(value, f"C{len(colours)}")
                 ax.plot(steps, loss, lw=0.7, alpha=0.6, color=colour, label=label)
                 # The first tenth of a fit falls by orders of magnitude (the ELBO's KL term, an
@@ -130,7 +144,11 @@ def _curves_figure(curves: pd.DataFrame, domains: list[str], families: list[str]
                 ax.set_ylabel("training loss", fontsize="x-small")
     handles = [h for row in axes for ax in row for h in ax.get_lines() if h.get_label()[:1] != "_"]
     if len(handles) > 1:
-        figure.legend(handles=handles, loc="upper right", fontsize="x-small")
+        # In the key's order (numbers as numbers), beside the panels rather than over one.
+        order = {value: i for i, value in enumerate(sorted(colours, key=_sort_key))}
+        labelled = {h.get_label(): h for h in handles}
+        handles = sorted(labelled.values(), key=lambda h: order.get(_value_of(h), 0))
+        figure.legend(handles=handles, loc="outside right upper", fontsize="x-small")
     return Figure(
         "loss-curves",
         figure,
@@ -142,8 +160,16 @@ def _curves_figure(curves: pd.DataFrame, domains: list[str], families: list[str]
     )
 
 
-_CURVE_IDS = ("setting", "num_windows", "seed_index", "window", "candidate")
-"""Columns that tell one fit's curve from another's; the first present colours the lines."""
+def _sort_key(value: Any) -> tuple:
+    """Numbers before strings, each in their own order."""
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return (0, float(value), "")
+    return (1, 0.0, str(value))
+
+
+CURVE_IDS = ("setting", "num_windows", "seed_index", "window", "candidate")
+"""Columns that tell one fit's curve from another's (by default); the first present colours
+the lines."""
 
 
 def training_section(
@@ -153,6 +179,7 @@ def training_section(
     budget_text: str,
     keys: list[str] | None = None,
     domains: list[str] | None = None,
+    curve_ids: tuple[str, ...] = CURVE_IDS,
 ) -> Section | None:
     """The section, or ``None`` where the run recorded no loss curves.
 
@@ -164,6 +191,8 @@ def training_section(
         budget_text: one paragraph: what the budgets were and how they were chosen.
         keys: the summary table's grouping (default domain and family).
         domains: the panels' row order (default: as the curves list them).
+        curve_ids: the columns that tell one fit's curve from another's; the first present
+            colours the lines.
     """
     if curves.empty or "late_improvement" not in fits:
         return None
@@ -198,5 +227,5 @@ def training_section(
                 "did not fall).",
             ),
         ),
-        figures=(_curves_figure(curves, domains, families),),
+        figures=(_curves_figure(curves, domains, families, curve_ids),),
     )
