@@ -19,6 +19,9 @@ Usage::
         --domains HalfCheetah --families bbb --contexts 1 10 --steps 1000 2000 4000
 
 Each call adds its cells to ``--out`` (same cell: replaced), so domains can be measured in parts.
+``--summary`` prints the file's cells as a Markdown table (per domain, family, number of
+contexts and budget: the seeds, the mean validation nMSE with its range over seeds, the mean
+validation NLL, late improvement and CPU seconds), the table ``benchmarks/README.md`` quotes.
 """
 
 from __future__ import annotations
@@ -117,6 +120,37 @@ def _key(cell: dict) -> str:
     return "/".join(str(cell[k]) for k in ("domain", "family", "num_contexts", "steps", "seed"))
 
 
+def summary_table(record: dict) -> str:
+    """The cells of a results file as a Markdown table, one row per domain, family, number of
+    contexts and budget (seeds pooled)."""
+    groups: dict[tuple, list[dict]] = {}
+    for cell in record["cells"].values():
+        key = (cell["domain"], cell["family"], cell["num_contexts"], cell["steps"])
+        groups.setdefault(key, []).append(cell)
+    lines = [
+        "| domain | family | contexts | windows | steps | seeds | val nMSE (range) | val NLL "
+        "| late improvement | fit CPU s |",
+        "|---|---|---:|---:|---:|---:|---|---:|---:|---:|",
+    ]
+
+    def mean(values: list[float]) -> float:
+        return sum(values) / len(values)
+
+    for key in sorted(groups):
+        cells = groups[key]
+        nmse = [c["validation_nmse"] for c in cells]
+        late = [c["late_improvement"] for c in cells if c["late_improvement"] is not None]
+        spread = f" ({min(nmse):.4f} to {max(nmse):.4f})" if len(cells) > 1 else ""
+        lines.append(
+            f"| {key[0]} | {key[1]} | {key[2]} | {cells[0]['num_windows']} | {key[3]} | "
+            f"{len(cells)} | {mean(nmse):.4f}{spread} | "
+            f"{mean([c['validation_nll'] for c in cells]):.3f} | "
+            f"{f'{mean(late):.3f}' if late else 'n/a'} | "
+            f"{mean([c['fit_cpu_s'] for c in cells]):.1f} |"
+        )
+    return "\n".join(lines)
+
+
 def _run(args, argv) -> int:
     from benchmarks.machine import describe_machine, finish_machine
     from studies.config import resolve_config
@@ -166,12 +200,12 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = sys.argv[1:] if argv is None else argv
     parser = CommandParser(prog=PROG, description=__doc__.split("\n\n")[0])
-    parser.add_argument("--domains", nargs="+", choices=DOMAINS, required=True)
-    parser.add_argument("--families", nargs="+", choices=sorted(STEP_FIELDS), required=True)
+    parser.add_argument("--domains", nargs="+", choices=DOMAINS)
+    parser.add_argument("--families", nargs="+", choices=sorted(STEP_FIELDS))
     parser.add_argument(
         "--contexts", nargs="+", type=int, default=[1], help="numbers of training contexts"
     )
-    parser.add_argument("--steps", nargs="+", type=int, required=True, help="step budgets")
+    parser.add_argument("--steps", nargs="+", type=int, help="step budgets")
     parser.add_argument("--seeds", type=int, default=1, help="seeds per cell")
     parser.add_argument(
         "--profile", default="paper", help="uncertainty_reward profile whose sections are used"
@@ -182,7 +216,22 @@ def main(argv: list[str] | None = None) -> int:
         default="benchmarks/results/convergence.json",
         help="JSON of the cells measured (added to if it exists)",
     )
+    parser.add_argument(
+        "--summary", action="store_true", help="print --out's cells as a Markdown table and stop"
+    )
     args = parser.parse_args(argv)
+    if args.summary:
+        if not Path(args.out).is_file():
+            parser.error(f"--out {args.out} does not exist: nothing to summarise")
+        try:
+            record = json.loads(Path(args.out).read_text())
+            print(summary_table(record))
+        except (ValueError, KeyError, TypeError) as error:
+            parser.error(f"--out {args.out} is not a bench_convergence results file ({error})")
+        return 0
+    missing = [f"--{n}" for n in ("domains", "families", "steps") if not getattr(args, n)]
+    if missing:
+        parser.error(f"the following arguments are required: {', '.join(missing)}")
     for name in ("contexts", "steps"):
         if any(value < 1 for value in getattr(args, name)):
             parser.error(f"--{name} must be positive integers")

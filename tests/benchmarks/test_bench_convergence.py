@@ -31,6 +31,17 @@ def test_cells_score_each_budget_and_a_second_call_adds_to_the_file(tmp_path, ca
     assert len(longer["loss_curve"]) == len(longer["loss_curve_steps"]) <= 50
     assert len(record["commands"]) == 2 and "machine" in record
     assert "val nMSE" in capsys.readouterr().out
+    # The summary pools seeds: one row per (domain, family, contexts, steps).
+    assert main(["--summary", "--out", str(out)]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| Sliding")]
+    assert len(rows) == 3
+    assert rows[0].split(" | ")[:5] == [
+        "| SlidingBlock",
+        "bbb",
+        "1",
+        str(short["num_windows"]),
+        "5",
+    ]
 
 
 @pytest.mark.parametrize(
@@ -38,6 +49,8 @@ def test_cells_score_each_budget_and_a_second_call_adds_to_the_file(tmp_path, ca
     [
         (["--domains", "Nope", "--families", "bbb", "--steps", "5"], "invalid choice"),
         (["--domains", "SlidingBlock", "--families", "bbb", "--steps", "0"], "--steps"),
+        (["--domains", "SlidingBlock", "--steps", "5"], "required: --families"),
+        (["--summary", "--out", "nowhere/convergence.json"], "does not exist"),
     ],
 )
 def test_bad_arguments_are_one_line(argv, message, capsys):
