@@ -226,7 +226,8 @@ class RecordingFit:
         from studies.uncertainty_reward.trial import fit_policy
 
         fitted, record = fit_policy(policy, config, inputs, targets, seed=seed, cache=self.cache)
-        self.records.append({**record, "model": _MODELS.get(type(policy).__name__, "?")})
+        name = type(policy).__name__
+        self.records.append({**record, "model": _MODELS.get(name, name)})
         return fitted
 
 
