@@ -154,6 +154,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="a first pass with N seeds per study (extended later; never published)",
     )
     reproduce.add_argument(
+        "--handover",
+        type=output_directory,
+        metavar="DIR",
+        help="carry unfinished runs between machines: unpack DIR/STUDY.tar.xz where a run "
+        "directory is missing, and pack every unpublished run there after the sitting",
+    )
+    reproduce.add_argument(
         "--no-progress", action="store_true", help="a plain line per trial, even on a terminal"
     )
 
@@ -237,6 +244,7 @@ def _command_reproduce(args: argparse.Namespace) -> int:
             cache_dir=args.cache_dir,
             progress=False if args.no_progress else None,
             num_seeds=args.num_seeds,
+            handover=args.handover,
         )
     except (RunConflict, EngineError, RunError, ConfigError) as err:
         raise _UsageError(str(err)) from None

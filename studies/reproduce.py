@@ -18,6 +18,10 @@ those as not measured yet:
     OUT/README.md                         each of the paper's claims beside what was measured,
                                           with the interval, from the studies' ``claims`` hooks
 
+``--handover DIR`` carries unfinished runs across machines, for sittings whose ignored files end
+with them (a session here starts from a fresh checkout): each unfinished run is packed into
+``DIR/<study>.tar.xz`` after the sitting (commit it) and unpacked before the next one.
+
 A published study directory is a run directory without its ``trials/``, so
 :func:`studies.store.load_run` and the notebooks read it like any run.
 
@@ -37,14 +41,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from studies.runner import EXIT_FAILED, EXIT_INCOMPLETE, EXIT_OK, RunSummary
+from studies.store import RunError
 
 __all__ = [
     "DEFAULT_OUT",
     "DEFAULT_RUNS_DIR",
     "REPRODUCTION_STUDIES",
     "ReproductionSummary",
+    "pack_handover",
     "publish",
     "reproduce",
+    "unpack_handover",
 ]
 
 REPRODUCTION_STUDIES = ("uncertainty_reward", "scaling", "query_efficiency")
@@ -115,8 +122,15 @@ def reproduce(
     cache_dir: Path | str | None = None,
     progress: bool | None = None,
     num_seeds: int | None = None,
+    handover: Path | str | None = None,
 ) -> ReproductionSummary:
     """Run (or resume) ``profile`` of every study in ``studies``; publish when all are complete.
+
+    ``handover`` carries unfinished runs to a sitting on another machine (a session whose
+    ignored files end with it): before the sitting, a study whose run directory is missing is
+    unpacked from ``HANDOVER/<study>.tar.xz`` (:func:`unpack_handover`); after it, every run that
+    is not published is packed there (:func:`pack_handover`), and a published study's archive is
+    removed.
 
     ``num_seeds`` runs a first pass with fewer seeds than the profile's: every cell of every
     study gets its first seeds, so :mod:`benchmarks.bench_reproduction` can project the whole
@@ -153,6 +167,11 @@ def reproduce(
         planned.append((study, config))
     started = time.monotonic()
     runs_dir = Path(runs_dir)
+    if handover is not None:
+        for study, _ in planned:
+            unpack_handover(
+                Path(handover) / f"{study.name}{HANDOVER_SUFFIX}", runs_dir / study.name
+            )
     summaries: list[tuple[str, RunSummary]] = []
     not_started: list[str] = []
     for study, config in planned:
@@ -191,6 +210,13 @@ def reproduce(
                 continue  # published by an earlier sitting: publish keeps it
             pending.append((name, _run_status(runs_dir / name)))
         published = publish(finished, out, pending=pending)
+    if handover is not None:
+        for name, summary in summaries:
+            archive = Path(handover) / f"{name}{HANDOVER_SUFFIX}"
+            if published is not None and summary.path in finished:
+                archive.unlink(missing_ok=True)  # published: nothing left to carry
+            else:
+                pack_handover(summary.path, archive)
     return ReproductionSummary(
         runs=tuple(summaries),
         not_started=tuple(not_started),
@@ -198,6 +224,52 @@ def reproduce(
         wall_time_s=time.monotonic() - started,
         first_pass=first_pass,
     )
+
+
+HANDOVER_SUFFIX = ".tar.xz"
+
+_HANDOVER_LEFT_OUT = ("run.lock", "tables", "report")
+"""What a handover archive leaves out of a run directory: the sitting's lock, and the tables
+and report that the next sitting assembles again from the trials."""
+
+
+def pack_handover(run_dir: Path | str, archive: Path | str) -> Path:
+    """``run_dir`` (its identity, manifest, trials and failures) as one xz-compressed tar file at
+    ``archive``, written atomically, so that a sitting on another machine can resume it."""
+    import tarfile
+
+    run_dir, archive = Path(run_dir), Path(archive)
+    archive.parent.mkdir(parents=True, exist_ok=True)
+    tmp = archive.with_name(f".{archive.name}.{os.getpid()}.tmp")
+    with tarfile.open(tmp, "w:xz", preset=1) as tar:
+        for path in sorted(run_dir.iterdir()):
+            if path.name not in _HANDOVER_LEFT_OUT:
+                tar.add(path, arcname=path.name)
+    tmp.replace(archive)
+    return archive
+
+
+def unpack_handover(archive: Path | str, run_dir: Path | str) -> bool:
+    """Unpack a :func:`pack_handover` archive into ``run_dir`` if the run directory does not
+    exist yet (an existing one is newer, or this machine's own); returns whether it did. The
+    archive's members are extracted with tarfile's ``data`` filter (no links out of the
+    directory, no absolute paths, no device files)."""
+    import tarfile
+
+    archive, run_dir = Path(archive), Path(run_dir)
+    if run_dir.exists() or not archive.is_file():
+        return False
+    staging = run_dir.with_name(f".{run_dir.name}.{os.getpid()}.unpack")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    try:
+        with tarfile.open(archive, "r:xz") as tar:
+            tar.extractall(staging, filter="data")
+    except (tarfile.TarError, OSError, EOFError) as error:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise RunError(f"handover archive {archive} cannot be unpacked: {error}") from None
+    staging.rename(run_dir)
+    return True
 
 
 def _run_status(run_dir: Path) -> str:
@@ -252,7 +324,7 @@ def publish(
     from envs.atomic import atomic_write_text
     from studies.reports import write_index, write_report
     from studies.reports.claims import claims_markdown
-    from studies.store import RunError, load_run
+    from studies.store import load_run
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

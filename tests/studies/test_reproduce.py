@@ -164,3 +164,55 @@ def test_a_first_pass_with_more_seeds_than_the_profile_is_refused(tmp_path, caps
     )
     err = capsys.readouterr().err
     assert code == 2 and "exceeds the smoke profile's" in err and not any(tmp_path.iterdir())
+
+
+def test_a_handover_carries_an_unfinished_run_to_a_fresh_machine(tmp_path):
+    import tarfile
+
+    kwargs = dict(
+        studies=("toy",),
+        profile="smoke",
+        out=tmp_path / "paper",
+        workers=1,
+        progress=False,
+        handover=tmp_path / "handover",
+    )
+    archive = tmp_path / "handover" / "toy.tar.xz"
+    # A first pass on one machine: unfinished, so packed (without its lock, tables or report).
+    first = reproduce(
+        **kwargs, runs_dir=tmp_path / "a", cache_dir=tmp_path / "a-cache", num_seeds=1
+    )
+    [(_, one)] = first.runs
+    with tarfile.open(archive) as tar:
+        names = tar.getnames()
+    assert "run.json" in names and "manifest.json" in names
+    assert sum(n.endswith("trial.json") for n in names) == one.done
+    assert not any(n.split("/")[0] in ("run.lock", "tables", "report") for n in names)
+    # A fresh machine (no run directory, no cache) resumes it instead of starting over.
+    rest = reproduce(**kwargs, runs_dir=tmp_path / "b", cache_dir=tmp_path / "b-cache")
+    [(_, resumed)] = rest.runs
+    assert resumed.skipped == one.done and resumed.ran == resumed.total - one.done
+    assert rest.published is not None and not archive.exists()  # published: nothing to carry
+
+
+def test_a_bad_handover_archive_is_refused_and_unpacks_nothing(tmp_path):
+    import io
+    import tarfile
+
+    from studies.reproduce import unpack_handover
+
+    broken = tmp_path / "broken.tar.xz"
+    broken.write_bytes(b"not an archive")
+    with pytest.raises(RunError, match="cannot be unpacked"):
+        unpack_handover(broken, tmp_path / "run")
+    escaping = tmp_path / "escaping.tar.xz"
+    with tarfile.open(escaping, "w:xz") as tar:
+        member = tarfile.TarInfo("../outside.txt")
+        member.size = 2
+        tar.addfile(member, io.BytesIO(b"hi"))
+    with pytest.raises(RunError, match="cannot be unpacked"):
+        unpack_handover(escaping, tmp_path / "run")
+    assert not (tmp_path / "run").exists() and not (tmp_path / "outside.txt").exists()
+    # An existing run directory is never overwritten by an archive.
+    (tmp_path / "run").mkdir()
+    assert unpack_handover(escaping, tmp_path / "run") is False
