@@ -12,7 +12,9 @@ marks as a cache hit (``trials_cached``) is left out where its cell has others. 
 finished trial yet borrows its group's mean (marked ``projected_from``), so run a first pass
 (``python -m studies reproduce --num-seeds 2``) before trusting the projection. The runner's own
 time (storing trials, tables, the manifest, reports) is each run's sittings' wall time times its
-workers, less its trials' wall time.
+workers, less its trials' wall time. A run still in its first sitting (no manifest yet) is
+profiled from its finished trials, their fit times from the trials' own tables, without the
+runner's time (``runner_overhead_s`` null).
 
 CPU time is the measure because the reproduction may run while other work holds the cores; the
 projected wall time is the projected CPU time over ``--workers``, the fastest two busy workers
@@ -64,16 +66,25 @@ def _group_of_cell(stage: str, cell: str) -> tuple[str, ...]:
     return _group(stage, json.loads(cell))
 
 
-def _fit_seconds(run_dir: Path, study: str) -> dict[tuple[str, ...], float]:
-    """Fit seconds by group, from the study's fit table (empty where it has none)."""
+def _fit_table(run_dir: Path, study: str) -> Any:
+    """The study's fit table: the run's, or, before a sitting has assembled it, the finished
+    trials' own (``None`` where the study has none)."""
     import pandas as pd
 
     name = FIT_TABLES.get(study)
+    if name is None:
+        return None
     path = run_dir / "tables" / f"{name}.parquet"
-    if name is None or not path.is_file():
-        return {}
-    frame = pd.read_parquet(path)
-    if "fit_time_s" not in frame.columns:
+    if path.is_file():
+        return pd.read_parquet(path)
+    parts = sorted(run_dir.glob(f"trials/*/*/tables/{name}.parquet"))
+    return pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True) if parts else None
+
+
+def _fit_seconds(run_dir: Path, study: str) -> dict[tuple[str, ...], float]:
+    """Fit seconds by group, from the study's fit table (empty where it has none)."""
+    frame = _fit_table(run_dir, study)
+    if frame is None or "fit_time_s" not in frame.columns:
         return {}
     if "cache_hit" in frame.columns:
         frame = frame[~frame["cache_hit"].astype(bool)]
@@ -90,14 +101,8 @@ def _cached_trials(run_dir: Path, study: str) -> Any:
     study's fit table, matched on the key fields the table has). Such a trial cost a read
     instead of a fit, so it is left out of its cell's mean CPU time where the cell has others;
     a reproduction resumed after a change of profile reuses cached fits this way."""
-    import pandas as pd
-
-    name = FIT_TABLES.get(study)
-    path = run_dir / "tables" / f"{name}.parquet"
-    if name is None or not path.is_file():
-        return lambda key: False
-    frame = pd.read_parquet(path)
-    if "cache_hit" not in frame.columns:
+    frame = _fit_table(run_dir, study)
+    if frame is None or "cache_hit" not in frame.columns:
         return lambda key: False
     hits = frame[frame["cache_hit"].astype(bool)]
     known: dict[tuple[str, ...], set[tuple[str, ...]]] = {}
@@ -137,7 +142,10 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
     from studies.store import sittings_wall_s
 
     study = get_study(study_name)
-    manifest = json.loads((run_dir / "manifest.json").read_text())
+    # A run in its first sitting (or one whose sitting was killed) has no manifest yet: its
+    # trials are profiled all the same, without the sittings' wall time.
+    path = run_dir / "manifest.json"
+    manifest = json.loads(path.read_text()) if path.is_file() else {}
     identity = json.loads((run_dir / "run.json").read_text())
     config = resolve_config(study.config_class, profile=study.profiles[profile])
     done: dict[str, dict[str, Any]] = {}
@@ -224,7 +232,7 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
         entry["fit_share"] = fit / entry["wall_s_done"] if entry["wall_s_done"] else None
     trial_wall = sum(r["wall_time_s"] for r in done.values())
     workers = int(manifest.get("workers") or 1)
-    sittings = sittings_wall_s(manifest)
+    sittings = sittings_wall_s(manifest) if manifest else 0.0
     return {
         "study": study_name,
         "run_dir": str(run_dir),
@@ -232,7 +240,8 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
         "complete": bool(manifest.get("complete")),
         "workers": workers,
         "sittings_wall_s": sittings,
-        "runner_overhead_s": max(sittings * workers - trial_wall, 0.0),
+        "has_manifest": bool(manifest),
+        "runner_overhead_s": max(sittings * workers - trial_wall, 0.0) if manifest else None,
         "rows": sorted(rows.values(), key=lambda r: r["group"]),
     }
 
@@ -279,7 +288,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     found = {
         json.loads((d / "run.json").read_text())["study"]: d
         for d in sorted(args.runs_dir.iterdir())
-        if (d / "run.json").is_file() and (d / "manifest.json").is_file()
+        if (d / "run.json").is_file()
     }
     order = [n for n in REPRODUCTION_STUDIES if n in found] + sorted(
         n for n in found if n not in REPRODUCTION_STUDIES

@@ -109,3 +109,21 @@ def test_a_trial_whose_fit_was_cached_is_left_out_of_its_cells_mean(
     plain = {tuple(r["group"]): r for r in profile_study(run_dir, "toy", "smoke")["rows"]}
     assert plain[group]["trials_cached"] == 0
     assert plain[group]["cpu_s_projected"] == pytest.approx(plain[group]["cpu_s_done"])
+
+
+def test_a_run_without_a_manifest_yet_is_profiled_from_its_trials(first_pass, tmp_path):
+    import shutil
+
+    # A run in its first sitting (or one killed during it) has trials but no manifest.
+    run_dir = tmp_path / "toy"
+    shutil.copytree(first_pass / "runs" / "toy", run_dir)
+    (run_dir / "manifest.json").unlink()
+    shutil.rmtree(run_dir / "tables", ignore_errors=True)
+    bare = profile_study(run_dir, "toy", "smoke")
+    full = profile_study(first_pass / "runs" / "toy", "toy", "smoke")
+    assert not bare["has_manifest"] and full["has_manifest"]
+    assert bare["runner_overhead_s"] is None and not bare["complete"]
+    strip = ("trials_done", "trials_total", "cpu_s_done", "cpu_s_projected")
+    assert [{k: r[k] for k in strip} for r in bare["rows"]] == [
+        {k: r[k] for k in strip} for r in full["rows"]
+    ]
