@@ -20,7 +20,7 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 
-__all__ = ["Column", "SchemaError", "TableSchema", "schemas_markdown"]
+__all__ = ["LATE_IMPROVEMENT", "Column", "SchemaError", "TableSchema", "schemas_markdown"]
 
 Kind = Literal["int", "float", "bool", "str"]
 
@@ -170,3 +170,15 @@ def schemas_markdown(schemas: Iterable[TableSchema]) -> str:
 def key_columns(schemas: Sequence[TableSchema]) -> dict[str, tuple[str, ...]]:
     """``{table name: key columns}`` for a study's schemas."""
     return {s.name: s.keys for s in schemas}
+
+
+LATE_IMPROVEMENT = Column(
+    "late_improvement",
+    "float",
+    "the loss's fall over the fit's last fifth of steps, as a share of its fall from the "
+    "first fifth to the last (near 0: converged; missing: the loss did not fall or "
+    "fewer than 5 steps)",
+    nullable=True,
+)
+"""A fit's late improvement (:func:`inference.fit.late_improvement`), the column every study
+that records its fits' convergence shares."""

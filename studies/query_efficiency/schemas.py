@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from studies.schemas import Column, TableSchema
+from studies.schemas import LATE_IMPROVEMENT, Column, TableSchema
 
 NAME = "query_efficiency"
 
@@ -206,14 +206,7 @@ REQUESTS = TableSchema(
         Column("model", "str", "the family fitted: bbb (paper protocol) or thakur2019"),
         Column("fit_method", "str", "the fitting routine (its loss's kind)"),
         Column("fit_steps", "int", "optimiser steps the fit took", "steps"),
-        Column(
-            "late_improvement",
-            "float",
-            "the loss's fall over the fit's last fifth of steps, as a share of its fall from the "
-            "first fifth to the last (near 0: converged; missing: the loss did not fall or "
-            "fewer than 5 steps)",
-            nullable=True,
-        ),
+        LATE_IMPROVEMENT,
         Column("fit_time_s", "float", "fit time", "s", timing=True),
         Column(
             "cache_hit",

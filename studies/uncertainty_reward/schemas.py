@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from studies.schemas import Column, TableSchema
+from studies.schemas import LATE_IMPROVEMENT, Column, TableSchema
 
 NAME = "uncertainty_reward"
 
@@ -131,14 +131,7 @@ FITS = TableSchema(
         Column("fit_method", "str", "the fitting routine"),
         Column("fit_steps", "int", "optimiser steps taken"),
         Column("final_loss", "float", "the fit's last loss", nullable=True),
-        Column(
-            "late_improvement",
-            "float",
-            "the loss's fall over the fit's last fifth of steps, as a share of its fall from the "
-            "first fifth to the last (near 0: converged; missing: the loss did not fall or "
-            "fewer than 5 steps)",
-            nullable=True,
-        ),
+        LATE_IMPROVEMENT,
         Column("fit_time_s", "float", "time the fit took", "s", timing=True),
         Column("cache_hit", "bool", "the fit came from the cache", timing=True),
     ),
