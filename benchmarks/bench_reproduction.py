@@ -48,10 +48,15 @@ SEED_FIELDS = ("seed_index", "seed")
 GROUP_FIELDS = ("domain", "family", "gate", "protocol")
 """Key fields that name a group in the profile (those a study's keys have)."""
 
-FIT_TABLES = {"uncertainty_reward": "fits", "scaling": "cost", "query_efficiency": "requests"}
-"""The table whose ``fit_time_s`` column holds each study's fit times (rows with
-``cache_hit`` true are left out: a cached fit costs a read, and its column repeats the
-original fit's time)."""
+FIT_TABLES = {
+    "uncertainty_reward": ("fits", "fit_time_s"),
+    "scaling": ("cost", "tuning_time_s"),
+    "query_efficiency": ("requests", "fit_time_s"),
+}
+"""The table and column that hold each study's fit seconds (rows with ``cache_hit`` true are
+left out: a cached fit costs a read, and its column repeats the original fit's time). A scaling
+trial fits every tuning candidate and keeps one: its cost table's ``fit_time_s`` is the kept
+fit's time alone, ``tuning_time_s`` every candidate's."""
 
 
 def _cell(key: dict[str, Any]) -> str:
@@ -71,9 +76,9 @@ def _fit_table(run_dir: Path, study: str) -> Any:
     trials' own (``None`` where the study has none)."""
     import pandas as pd
 
-    name = FIT_TABLES.get(study)
-    if name is None:
+    if study not in FIT_TABLES:
         return None
+    name, _ = FIT_TABLES[study]
     path = run_dir / "tables" / f"{name}.parquet"
     if path.is_file():
         return pd.read_parquet(path)
@@ -84,13 +89,16 @@ def _fit_table(run_dir: Path, study: str) -> Any:
 def _fit_seconds(run_dir: Path, study: str) -> dict[tuple[str, ...], float]:
     """Fit seconds by group, from the study's fit table (empty where it has none)."""
     frame = _fit_table(run_dir, study)
-    if frame is None or "fit_time_s" not in frame.columns:
+    column = FIT_TABLES.get(study, (None, "fit_time_s"))[1]
+    if frame is None or column not in frame.columns:
         return {}
     if "cache_hit" in frame.columns:
         frame = frame[~frame["cache_hit"].astype(bool)]
     fields = [f for f in GROUP_FIELDS if f in frame.columns]
+    if not fields:  # keys without group fields: one group per stage, all fits in it
+        return {(): float(frame[column].sum())}
     out: dict[tuple[str, ...], float] = defaultdict(float)
-    for values, seconds in frame.groupby(fields, dropna=False)["fit_time_s"].sum().items():
+    for values, seconds in frame.groupby(fields, dropna=False)[column].sum().items():
         values = values if isinstance(values, tuple) else (values,)
         out[tuple(map(str, values))] += float(seconds)
     return dict(out)

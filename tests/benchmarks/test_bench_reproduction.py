@@ -96,7 +96,7 @@ def test_a_trial_whose_fit_was_cached_is_left_out_of_its_cells_mean(
     # A fit table that marks the first trial's fit a cache hit (the toy study has none).
     table = pd.DataFrame([{**warm["key"], "cache_hit": True}, {**cold["key"], "cache_hit": False}])
     table.to_parquet(run_dir / "tables" / "fits.parquet")
-    monkeypatch.setitem(bench.FIT_TABLES, "toy", "fits")
+    monkeypatch.setitem(bench.FIT_TABLES, "toy", ("fits", "fit_time_s"))
     before = {tuple(r["group"]): r for r in profile_study(run_dir, "toy", "smoke")["rows"]}
     group = bench._group_of_cell("estimate", cell)
     row = before[group]
@@ -127,3 +127,39 @@ def test_a_run_without_a_manifest_yet_is_profiled_from_its_trials(first_pass, tm
     assert [{k: r[k] for k in strip} for r in bare["rows"]] == [
         {k: r[k] for k in strip} for r in full["rows"]
     ]
+
+
+def test_the_fit_share_reads_the_studys_fit_column(first_pass, tmp_path, monkeypatch):
+    import shutil
+
+    import pandas as pd
+
+    import benchmarks.bench_reproduction as bench
+
+    # A study whose trials fit several candidates and keep one (scaling) records the kept
+    # fit's time and every candidate's: the share must count every fit the trial paid for.
+    run_dir = tmp_path / "toy"
+    shutil.copytree(first_pass / "runs" / "toy", run_dir)
+    records = [json.loads(p.read_text()) for p in run_dir.glob("trials/*/*/trial.json")]
+    estimates = [r for r in records if r["stage"] == "estimate"]
+    table = pd.DataFrame(
+        [
+            {
+                **r["key"],
+                "fit_time_s": 0.1 * r["wall_time_s"],
+                "tuning_time_s": 0.3 * r["wall_time_s"],
+            }
+            for r in estimates
+        ]
+    )
+    table.to_parquet(run_dir / "tables" / "fits.parquet")
+    # The toy's keys name no group field: group its cells by dim, as a study's by family.
+    monkeypatch.setattr(bench, "GROUP_FIELDS", ("dim",))
+    shares = {}
+    for column in ("fit_time_s", "tuning_time_s"):
+        monkeypatch.setitem(bench.FIT_TABLES, "toy", ("fits", column))
+        rows = profile_study(run_dir, "toy", "smoke")["rows"]
+        shares[column] = [r["fit_share"] for r in rows if r["group"][0] == "estimate"]
+    assert shares["fit_time_s"] and all(s == pytest.approx(0.1) for s in shares["fit_time_s"])
+    assert all(s == pytest.approx(0.3) for s in shares["tuning_time_s"])
+    assert bench.FIT_TABLES["scaling"] == ("cost", "tuning_time_s")
