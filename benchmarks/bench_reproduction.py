@@ -254,6 +254,32 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
     }
 
 
+def domain_summary(studies: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The profile's rows summed per study and domain (a group's second field; ``""`` for a
+    study whose keys name no domain): trials, CPU seconds done and projected, and how many of
+    its groups have no measured trial at all (their projection is then a lower bound)."""
+    out: dict[tuple[str, str], dict[str, Any]] = {}
+    for study in studies:
+        for row in study["rows"]:
+            domain = row["group"][1] if len(row["group"]) > 1 else ""
+            entry = out.setdefault(
+                (study["study"], domain),
+                {
+                    "study": study["study"],
+                    "domain": domain,
+                    "trials_done": 0,
+                    "trials_total": 0,
+                    "cpu_s_done": 0.0,
+                    "cpu_s_projected": 0.0,
+                    "groups_not_measured": 0,
+                },
+            )
+            for name in ("trials_done", "trials_total", "cpu_s_done", "cpu_s_projected"):
+                entry[name] += row[name]
+            entry["groups_not_measured"] += row["projected_from"] == "nothing measured"
+    return list(out.values())
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = CommandParser(prog=PROG, description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -322,6 +348,17 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
                 f"{_minutes(row['cpu_s_projected'])}{mark} |"
             )
             total_projected += row["cpu_s_projected"]
+    by_domain = domain_summary(studies)
+    print(
+        "\n| study | domain | trials | CPU h done | CPU h projected | groups not measured |\n"
+        "|---|---|---|---|---|---|"
+    )
+    for entry in by_domain:
+        print(
+            f"| {entry['study']} | {entry['domain']} | {entry['trials_done']}/"
+            f"{entry['trials_total']} | {entry['cpu_s_done'] / 3600:.2f} | "
+            f"{entry['cpu_s_projected'] / 3600:.2f} | {entry['groups_not_measured']} |"
+        )
     wall = total_projected / args.workers
     unmeasured = sum(r["projected_from"] == "nothing measured" for s in studies for r in s["rows"])
     bound = f"; a lower bound: {unmeasured} groups not measured at all" if unmeasured else ""
@@ -339,6 +376,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
             "projected_cpu_s": total_projected,
             "projected_wall_s": wall,
             "groups_not_measured": unmeasured,
+            "by_domain": by_domain,
             "studies": studies,
         },
     )

@@ -57,6 +57,13 @@ def test_the_command_prints_the_table_and_writes_json(first_pass, capsys):
     assert data["projected_cpu_s"] == pytest.approx(
         sum(r["cpu_s_projected"] for s in data["studies"] for r in s["rows"])
     )
+    # The per-domain summary adds up to the rows (the toy's keys name no domain: one entry).
+    assert "| study | domain | trials |" in printed
+    (entry,) = data["by_domain"]
+    rows = data["studies"][0]["rows"]
+    assert entry["study"] == "toy" and entry["domain"] == ""
+    assert entry["trials_total"] == sum(r["trials_total"] for r in rows)
+    assert entry["cpu_s_projected"] == pytest.approx(data["projected_cpu_s"])
 
 
 def test_a_missing_runs_dir_is_one_line(tmp_path, capsys):
@@ -163,3 +170,35 @@ def test_the_fit_share_reads_the_studys_fit_column(first_pass, tmp_path, monkeyp
     assert shares["fit_time_s"] and all(s == pytest.approx(0.1) for s in shares["fit_time_s"])
     assert all(s == pytest.approx(0.3) for s in shares["tuning_time_s"])
     assert bench.FIT_TABLES["scaling"] == ("cost", "tuning_time_s")
+
+
+def test_the_domain_summary_sums_each_studys_groups_per_domain():
+    from benchmarks.bench_reproduction import domain_summary
+
+    def row(group, done, total, cpu, projected, source="measured cells"):
+        return {
+            "group": group,
+            "trials_done": done,
+            "trials_total": total,
+            "cpu_s_done": cpu,
+            "cpu_s_projected": projected,
+            "projected_from": source,
+        }
+
+    studies = [
+        {
+            "study": "a",
+            "rows": [
+                row(["trial", "Furuta", "bbb"], 2, 10, 20.0, 100.0),
+                row(["trial", "Furuta", "sparse_gp"], 0, 10, 0.0, 0.0, "nothing measured"),
+                row(["trial", "Swimmer", "bbb"], 1, 5, 7.0, 35.0),
+            ],
+        },
+        {"study": "b", "rows": [row(["learner", "Furuta", "naive", "paper"], 1, 1, 3.0, 3.0)]},
+    ]
+    summary = {(e["study"], e["domain"]): e for e in domain_summary(studies)}
+    assert list(summary) == [("a", "Furuta"), ("a", "Swimmer"), ("b", "Furuta")]
+    furuta = summary[("a", "Furuta")]
+    assert (furuta["trials_done"], furuta["trials_total"]) == (2, 20)
+    assert furuta["cpu_s_projected"] == 100.0 and furuta["groups_not_measured"] == 1
+    assert summary[("a", "Swimmer")]["groups_not_measured"] == 0
