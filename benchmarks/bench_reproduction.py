@@ -89,13 +89,15 @@ def _fit_table(run_dir: Path, study: str) -> Any:
 def _fit_seconds(run_dir: Path, study: str) -> dict[tuple[str, ...], float]:
     """Fit seconds by group, from the study's fit table (empty where it has none)."""
     frame = _fit_table(run_dir, study)
-    column = FIT_TABLES.get(study, (None, "fit_time_s"))[1]
-    if frame is None or column not in frame.columns:
+    if frame is None or FIT_TABLES[study][1] not in frame.columns:
         return {}
+    column = FIT_TABLES[study][1]
     if "cache_hit" in frame.columns:
         frame = frame[~frame["cache_hit"].astype(bool)]
     fields = [f for f in GROUP_FIELDS if f in frame.columns]
-    if not fields:  # keys without group fields: one group per stage, all fits in it
+    if not fields:
+        # Keys without group fields (a toy study): the table names no stage either, so every
+        # stage's single group is charged the study's whole fit time.
         return {(): float(frame[column].sum())}
     out: dict[tuple[str, ...], float] = defaultdict(float)
     for values, seconds in frame.groupby(fields, dropna=False)[column].sum().items():
