@@ -84,6 +84,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="M",
         help="submit no new trials after M minutes (trials in flight finish); rerun to resume",
     )
+    run.add_argument(
+        "--narrow",
+        action="store_true",
+        help="let an axis lose values: the stored trials outside the new grid stay on disk, "
+        "left out of the tables (without it such a change is refused)",
+    )
     cache = run.add_mutually_exclusive_group()
     cache.add_argument(
         "--cache-dir",
@@ -323,6 +329,7 @@ def _command_run(args: argparse.Namespace) -> int:
             use_cache=not args.no_cache,
             progress=False if args.no_progress else None,
             report=not args.no_report,
+            narrow=args.narrow,
         )
     except (RunConflict, EngineError) as err:
         raise _UsageError(str(err)) from None

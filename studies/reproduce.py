@@ -135,7 +135,8 @@ def reproduce(
     ``num_seeds`` runs a first pass with fewer seeds than the profile's: every cell of every
     study gets its first seeds, so :mod:`benchmarks.bench_reproduction` can project the whole
     reproduction's cost from it, and a later sitting without it extends the same runs (the
-    seeds are an axis). A first pass is never published.
+    seeds are an axis). A first pass is never published. The runs are narrowed where the
+    profile dropped grid values since they were started (``run_study(..., narrow=True)``).
 
     Raises:
         KeyError: a study is not registered, or lacks ``profile``.
@@ -190,6 +191,9 @@ def reproduce(
             max_minutes=left,
             cache_dir=cache_dir,
             progress=progress,
+            # The runs follow the profile: where it drops grid values (a cell cut to keep the
+            # reproduction in its budget), their stored trials are kept and left out.
+            narrow=True,
         )
         summaries.append((study.name, summary))
     published = None

@@ -4,8 +4,11 @@
 
 1. checks the run directory: a new one, the same config (resume: finished trials are skipped,
    failed and unfinished ones rerun), or a config that only extends an axis (more seeds, more
-   grid values: the run grows and keeps what exists); any other change is refused
-   (:class:`RunConflict`) so that trials of two configs are never mixed;
+   grid values: the run grows and keeps what exists); with ``narrow``, an axis may also lose
+   values (the stored trials outside the new grid stay on disk, left out of the tables, and
+   count again if the axis regains them); any other change is refused (:class:`RunConflict`)
+   so that trials of two configs are never mixed. Growing and narrowing are sound because a
+   trial depends only on its key, the non-axis fields and the upstream rows its key names;
 2. runs every stage in order: a stage's keys come from the config and the tables of the stages
    it reads, which must be complete first; each finished trial is stored atomically;
 3. stops submitting after ``max_minutes`` (trials in flight finish);
@@ -146,11 +149,21 @@ def _extends(old: Any, new: Any) -> bool:
     return old == new
 
 
-def check_compatible(study: Study, stored: Mapping[str, Any], config: Mapping[str, Any]) -> None:
+def _same_kind(old: Any, new: Any) -> bool:
+    if isinstance(old, list) and isinstance(new, list):
+        return True
+    ints = (isinstance(v, int) and not isinstance(v, bool) for v in (old, new))
+    return all(ints) or old == new
+
+
+def check_compatible(
+    study: Study, stored: Mapping[str, Any], config: Mapping[str, Any], *, narrow: bool = False
+) -> None:
     """Refuse a config that would alter the stored run's trials (see the module docstring).
 
     Raises:
-        RunConflict: another study, a changed non-axis field, or an axis that lost values.
+        RunConflict: another study, a changed non-axis field, or (unless ``narrow``) an axis
+            that lost values.
     """
     if stored.get("study") != study.name:
         raise RunConflict(f"it holds a run of study {stored.get('study')!r}, not {study.name!r}")
@@ -158,10 +171,13 @@ def check_compatible(study: Study, stored: Mapping[str, Any], config: Mapping[st
     for name in sorted(set(old) | set(new)):
         before, after = old.get(name), new.get(name)
         if _is_axis(name, study.axes):
+            if narrow and _same_kind(before, after):
+                continue
             if not _extends(before, after):
                 raise RunConflict(
                     f"axis {name} was {before!r} and would be {after!r}: an axis may only gain "
-                    "values (stored trials would no longer belong to the run)"
+                    "values, unless the run is narrowed on purpose (--narrow: the stored trials "
+                    "outside the new grid are kept on disk and left out of the tables)"
                 )
         elif before != after:
             raise RunConflict(
@@ -412,7 +428,9 @@ class _Sitting:
             "stopped_early": self.stopped_early,
         }
         sittings = [*previous.get("sittings", []), sitting]
-        failures = self.store.read_failures()
+        # A narrowed run keeps its other trials (and failures) on disk: only this grid's count.
+        in_grid = {tid for tids in self.stage_trials.values() for tid in tids}
+        failures = {t: f for t, f in self.store.read_failures().items() if t in in_grid}
         self.store.write_manifest(
             {
                 "study": self.study.name,
@@ -458,8 +476,10 @@ def run_study(
     use_cache: bool = True,
     progress: bool | None = None,
     report: bool = True,
+    narrow: bool = False,
 ) -> RunSummary:
-    """Run (or resume, or extend) ``study`` with the resolved ``config``; see the module doc.
+    """Run (or resume, extend or, with ``narrow``, narrow) ``study`` with the resolved
+    ``config``; see the module doc.
 
     With ``report``, the sitting ends by writing the run's HTML report (and the index page of
     ``reports/runs`` for a run there); a failure to write it is one line on stderr and leaves
@@ -477,7 +497,7 @@ def run_study(
         raise RunConflict(f"--out {out} is a non-empty directory that holds no run")
     if store.is_run():
         try:
-            check_compatible(study, store.read_identity(), values)
+            check_compatible(study, store.read_identity(), values, narrow=narrow)
         except RunError as err:
             raise RunConflict(str(err)) from None
         except RunConflict as err:

@@ -175,6 +175,54 @@ def test_adding_seeds_or_grid_values_extends_the_run_and_reuses_its_trials(tmp_p
     assert_same_tables(out, reference)
 
 
+def test_narrowing_leaves_trials_outside_the_grid_out_and_widening_brings_them_back(tmp_path):
+    out = tmp_path / "narrow"
+    wide = toy_config(num_seeds=3, dims=[2, 3])
+    first = run_study(TOY, wide, profile="smoke", out=out, use_cache=False, progress=False)
+    assert first.complete and first.ran > 0
+    stored = sorted(p.parent.name for p in out.glob("trials/*/*/trial.json"))
+    narrow = toy_config(num_seeds=2, dims=[3])
+    second = run_study(
+        TOY, narrow, profile="smoke", out=out, use_cache=False, progress=False, narrow=True
+    )
+    assert second.complete and second.ran == 0 and second.total < first.total
+    # Nothing is deleted, and the tables are those of a fresh run of the narrowed grid.
+    assert sorted(p.parent.name for p in out.glob("trials/*/*/trial.json")) == stored
+    reference = tmp_path / "reference"
+    run_study(TOY, narrow, profile="smoke", out=reference, use_cache=False, progress=False)
+    assert_same_tables(out, reference)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["trials"]["total"] == manifest["trials"]["done"] == second.total
+    assert manifest["config"]["dims"] == [3]
+    third = run_study(TOY, wide, profile="smoke", out=out, use_cache=False, progress=False)
+    assert third.complete and third.ran == 0 and third.total == first.total
+
+
+def test_narrowing_counts_only_the_failures_inside_the_grid(tmp_path):
+    out = tmp_path / "narrow-failed"
+    failing = toy_config(fail_seeds=[1])
+    first = run_study(TOY, failing, profile="smoke", out=out, use_cache=False, progress=False)
+    assert first.failed
+    narrow = toy_config(num_seeds=1, fail_seeds=[1])
+    second = run_study(
+        TOY, narrow, profile="smoke", out=out, use_cache=False, progress=False, narrow=True
+    )
+    assert second.complete and not second.failed
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["trials"]["failed"] == 0 and manifest["failed_trials"] == {}
+    assert list((out / "failures").rglob("*.json"))  # kept on disk, outside the grid
+
+
+def test_narrowing_still_refuses_a_changed_non_axis_field(tmp_path):
+    out = tmp_path / "run"
+    run_study(TOY, toy_config(), profile="smoke", out=out, use_cache=False, progress=False)
+    with pytest.raises(RunConflict, match="field tolerance"):
+        run_study(
+            TOY, toy_config(tolerance=0.03, num_seeds=1), profile="smoke", out=out,
+            use_cache=False, narrow=True,
+        )  # fmt: skip
+
+
 @pytest.mark.parametrize(
     "change",
     [{"tolerance": 0.03}, {"seed": 5}, {"num_seeds": 1}, {"dims": [2]}],
