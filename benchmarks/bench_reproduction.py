@@ -145,6 +145,32 @@ def _full_keys(study: Any, config: Any) -> dict[str, list[dict]]:
     }
 
 
+def _canonical(key: dict[str, Any]) -> str:
+    return json.dumps(key, sort_keys=True)
+
+
+def _grid_predicate(study: Any, full: dict[str, list[dict]]) -> Any:
+    """A predicate on stored trial records: whether one belongs to the profile's grid. A run
+    narrowed since it ran (``run_study(..., narrow=True)``) keeps the others on disk, and they
+    are neither done nor projected work of this profile. A stage whose keys come from its
+    upstream's tables is matched on the fields its keys share with the first stage's (a
+    random-request schedule belongs to the grid where the learner run it follows does)."""
+    known = {name: {_canonical(k) for k in keys} for name, keys in full.items() if keys}
+    first = full[study.stages[0].name]
+    first_fields = set(first[0]) if first else set()
+
+    def in_grid(record: dict[str, Any]) -> bool:
+        key = record["key"]
+        if record["stage"] in known:
+            return _canonical(key) in known[record["stage"]]
+        shared = sorted(set(key) & first_fields)
+        return not shared or tuple(key[f] for f in shared) in {
+            tuple(k[f] for f in shared) for k in first
+        }
+
+    return in_grid
+
+
 def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any]:
     """The profile of one study's run (see the module docstring)."""
     from studies.config import resolve_config
@@ -162,10 +188,12 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
     for trial_json in sorted(run_dir.glob("trials/*/*/trial.json")):
         record = json.loads(trial_json.read_text())
         done[record["tid"]] = record
+    full = _full_keys(study, config)
+    in_grid = _grid_predicate(study, full)
     stages: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for record in done.values():
-        stages[record["stage"]].append(record)
-    full = _full_keys(study, config)
+        if in_grid(record):
+            stages[record["stage"]].append(record)
     cached = _cached_trials(run_dir, study_name)
     rows: dict[tuple[str, ...], dict[str, Any]] = {}
 

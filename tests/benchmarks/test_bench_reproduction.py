@@ -202,3 +202,26 @@ def test_the_domain_summary_sums_each_studys_groups_per_domain():
     assert (furuta["trials_done"], furuta["trials_total"]) == (2, 20)
     assert furuta["cpu_s_projected"] == 100.0 and furuta["groups_not_measured"] == 1
     assert summary[("a", "Swimmer")]["groups_not_measured"] == 0
+
+
+def test_trials_a_narrowed_profile_left_out_are_not_counted(first_pass, monkeypatch):
+    import studies.toy
+    from studies.registry import get_study
+
+    # The profile drops dimension 3 after the first pass ran it (reproduce narrows the run):
+    # its trials stay on disk but are neither done nor projected work of the profile.
+    narrowed = {**studies.toy.PROFILES["smoke"], "dims": [2]}
+    monkeypatch.setitem(get_study("toy").profiles, "smoke", narrowed)
+    rows = {
+        r["group"][0]: r for r in profile_study(first_pass / "runs" / "toy", "toy", "smoke")["rows"]
+    }
+    on_disk = [
+        json.loads(p.read_text())
+        for p in (first_pass / "runs" / "toy").glob("trials/*/*/trial.json")
+    ]
+    assert {r["key"]["dim"] for r in on_disk} == {2, 3}
+    for stage in ("estimate", "matched"):
+        kept = [r for r in on_disk if r["stage"] == stage and r["key"]["dim"] == 2]
+        assert rows[stage]["trials_done"] == len(kept) == 1
+        assert rows[stage]["trials_total"] == 2
+        assert rows[stage]["cpu_s_done"] == pytest.approx(sum(r["cpu_time_s"] for r in kept))
