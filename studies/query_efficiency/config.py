@@ -473,18 +473,20 @@ PROFILES: dict[str, dict] = {
             "grid_m": [5, 5],
         },
     },
-    # The reproduction: all four domains with the original's MuJoCo settings, both protocols,
-    # one ordering of contexts 0..9 per seed (five, as the original's five runs) with the
-    # original's grid (not run here: see benchmarks/README.md, "Query-efficiency study", for its
-    # estimated cost).
+    # The reproduction: all four domains with the original's MuJoCo settings, the paper's
+    # protocol, one ordering of contexts 0..9 per seed (five, as the original's five runs) with
+    # the original's grid. The thakur2019-code protocol (its 25-member ensemble refitted at
+    # every request) would add about 6.5 CPU-hours, 5.6 of them on MuJoCo, and is left out to keep
+    # the reproduction in its 8 hours (benchmarks/README.md, "Where the reproduction stands");
+    # --set protocols=[paper,thakur2019-code] brings it back.
     "paper": {
         "num_seeds": 5,
         "domains": list(DOMAINS),
-        "protocols": list(PROTOCOLS),
+        "protocols": ["paper"],
         # The random orderings (Fig. 5) run the paper's protocol with the detector's grid and
         # the baselines it is compared with; random requests are matched to the detector's runs
-        # only; the original code's protocol and the conformal and quantile gates run on the
-        # proof-of-concept sequences (the conformal false-alarm rate is measured there). This
+        # only; the conformal and quantile gates run on the proof-of-concept sequences (the
+        # conformal false-alarm rate is measured there). This
         # keeps the orderings' refits, most of the profile's cost, to the runs the paper's
         # claims need (benchmarks/README.md, "The reproduction").
         "ordering_gates": ["detector", "naive", "oracle", "random_actions", "random_requests"],

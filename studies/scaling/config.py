@@ -457,19 +457,21 @@ PROFILES: dict[str, dict] = {
     "paper": {
         "num_seeds": 5,
         "domains": list(DOMAINS),
-        # The paper's Fig. 2 compares the GP with BBB: the GPs, BBB, MC-dropout and the deep
-        # ensemble run here; the thakur2019 ensemble (25 members: about 70 CPU-s a fit at its
-        # 8,000 steps on HalfCheetah, twice per trial for the tuning) is left to the other two
-        # studies. On the MuJoCo domains the sparse GP takes 128 inducing points and minibatches
-        # of 256 (the uncertainty study's 256 and 1,024 cost 0.27 CPU-s a step on HalfCheetah,
-        # 0.033 here: python -m benchmarks.bench_convergence and benchmarks/README.md).
+        # The paper's Fig. 2 compares the GP with BBB, and only those two run here: the other
+        # families would more than double the study's cost (measured per family in
+        # benchmarks/README.md, "Where the reproduction stands") and the reproduction would
+        # not fit its 8 hours. They stay one --set away (<section>.families). At n = 20,000 the
+        # exact GP's row is its sparse fallback (exact_gp_max_points). On the MuJoCo domains
+        # the sparse GP takes 128 inducing points and minibatches of 256 (the uncertainty
+        # study's 256 and 1,024 cost 0.27 CPU-s a step on HalfCheetah, 0.033 here:
+        # python -m benchmarks.bench_convergence and benchmarks/README.md).
         **paper_budgets(
             ScalingDomainSettings,
             DOMAIN_SECTIONS.values(),
             **{
                 name: {
                     "num_windows": [200, 2000, 20000],
-                    "families": [f for f in FAMILIES if f != "thakur2019"],
+                    "families": ["exact_gp", "bbb"],
                     **(
                         {"sparse_gp_inducing": 128, "sparse_gp_batch_size": 256}
                         if name in ("half_cheetah", "swimmer")

@@ -253,6 +253,7 @@ def test_orderings_run_only_the_gates_and_protocols_named_for_them():
 def test_every_domain_and_the_paper_profile_resolve():
     paper = config_with(profile="paper")
     assert set(paper.domains) == {"SlidingBlock", "Furuta", "HalfCheetah", "Swimmer"}
+    assert paper.protocols == ("paper",)  # thakur2019-code is left out of the budget
     assert paper.half_cheetah.poc_sequence == ("8", "3", "7") and paper.half_cheetah.poc_c == 7
     assert paper.swimmer.poc_sequence == ("3", "4", "0") and paper.swimmer.poc_c == 20
     assert list(zip(paper.swimmer.grid_c, paper.swimmer.grid_m, strict=True)) == [

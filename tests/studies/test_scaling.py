@@ -266,6 +266,8 @@ def test_every_profile_resolves_and_the_paper_profile_spans_the_issues_grid():
     for domain in paper.domains:
         section = paper.section(domain)
         assert max(section.num_windows) > section.exact_gp_max_points >= min(section.num_windows)
+        # The paper's pair (Fig. 2) and no more: the reproduction's budget (see its config).
+        assert section.families == (paper.claim_gp_family, paper.claim_bnn_family)
     default = config_with(profile="default")
     assert max(default.sliding_block.num_windows) <= default.sliding_block.exact_gp_max_points
 
