@@ -21,6 +21,7 @@ import torch
 from linear_operator.utils.cholesky import psd_safe_cholesky
 from linear_operator.utils.errors import NanError, NotPSDError
 from linear_operator.utils.warnings import NumericalWarning
+from scipy.linalg import lapack
 from torch import Tensor
 
 from checks import check_choice, check_int, check_number, check_positive, check_seed
@@ -170,42 +171,155 @@ def _as_floats(t: Tensor) -> list:
 # Exact GP
 
 
-class _GaussianLogDensity(torch.autograd.Function):
-    """``log N(resid; 0, covar)`` for a batch of dense covariances, with a cheaper backward.
+def _stationary_profile(kind: str, d2: Tensor) -> tuple[Tensor, Tensor]:
+    """A unit-outputscale stationary kernel as a function of the scaled squared distance
+    ``d2``, and its derivative in ``d2``: GPyTorch's RBF (``exp(-d2 / 2)``) and Matern
+    (``r = sqrt(d2)``, as ``gpytorch.kernels.MaternKernel``)."""
+    if kind == "rbf":
+        k = torch.exp(-0.5 * d2)
+        return k, -0.5 * k
+    r = d2.clamp_min(1e-30).sqrt()
+    if kind == "matern12":
+        k = torch.exp(-r)
+        # dk/dd2 = -k / 2r is unbounded at r = 0, where dd2/dx is 0: that product is 0 (as
+        # GPyTorch's clamp makes it), and the diagonal, where r is 0 exactly, drops out.
+        return k, torch.where(d2 > 1e-30, -0.5 * k / r, torch.zeros_like(k))
+    if kind == "matern32":
+        s = math.sqrt(3.0) * r
+        e = torch.exp(-s)
+        return (1.0 + s) * e, -1.5 * e
+    if kind == "matern52":
+        s = math.sqrt(5.0) * r
+        e = torch.exp(-s)
+        return (1.0 + s + s.square() / 3.0) * e, -(5.0 / 6.0) * (1.0 + s) * e
+    raise ValueError(f"no closed-form profile for kernel {kind!r}")
 
-    Why not plain autograd: torch's Cholesky backward pushes the gradient through two `n x n`
-    triangular solves and several `n x n` temporaries, while the log-density gradient needs only
-    ``K^-1 = cholesky_inverse(L)``: ``d/dK = 0.5 (alpha alpha^T - K^-1)``, ``d/dr = -alpha``
-    (``python -m benchmarks.bench_gp`` times a marginal-likelihood step with it; the same step
-    through GPyTorch's ``ExactMarginalLogLikelihood`` is the comparison). The Cholesky itself is
-    linear_operator's ``psd_safe_cholesky`` (same jitter-on-failure rule and logging as GPyTorch's
-    own path).
+
+def _lapack(name: str, factor: Tensor) -> Any:
+    return lapack.get_lapack_funcs(name, (factor[0].numpy(),))
+
+
+def _factor_in_place(covar: Tensor) -> Tensor:
+    """Cholesky factors of a batch of SPD matrices, overwriting ``covar``.
+
+    LAPACK's ``potrf`` runs on each C-ordered matrix viewed in Fortran order (the same matrix,
+    as it is symmetric), so no copy is made: the factor ``L`` is left in the lower triangle and
+    the diagonal, the strict upper triangle keeps ``covar``'s entries (``potrs`` and ``potri``
+    read one triangle only). torch's ``cholesky_ex`` and ``cholesky_inverse`` copy each batch
+    to column order and back, half their time at `6 x 2000 x 2000`
+    (``python -m benchmarks.bench_gp``). Where a matrix is not
+    numerically positive definite (or holds a NaN) the batch goes to linear_operator's
+    ``psd_safe_cholesky`` instead: its jitter-on-failure rule, warnings and errors apply.
+    """
+    if gpytorch.settings.verbose_linalg.on():
+        gpytorch.settings.verbose_linalg.logger.debug(
+            f"Running Cholesky on a matrix of size {covar.shape}."
+        )
+    diagonal = covar.diagonal(dim1=-2, dim2=-1).clone()
+    if not torch.isnan(covar).any():
+        potrf = _lapack("potrf", covar)
+        for a in range(covar.shape[0]):
+            _, info = potrf(covar[a].numpy().T, lower=0, overwrite_a=1, clean=0)
+            if info != 0:
+                break
+        else:
+            return covar
+    # potrf wrote the lower triangles and diagonals only: the upper triangles and the saved
+    # diagonals rebuild the batch, and linear_operator handles the failure (not counted twice
+    # by record_linear_algebra).
+    upper = covar.triu(1)
+    full = upper + upper.mT + torch.diag_embed(diagonal)
+    with gpytorch.settings.verbose_linalg(False):
+        return psd_safe_cholesky(full)
+
+
+class _ExactGPLogDensity(torch.autograd.Function):
+    """``log N(y - m; 0, s k(X / l) + noise I)`` for a batch of `A` ARD stationary kernels,
+    with analytic gradients in the lengthscales, outputscales, noises and residuals.
+
+    Why not autograd through GPyTorch's kernel: every `n x n` step of it (the distance, the
+    kernel, ``ScaleKernel``, the noise, the Cholesky) keeps its own `A x n x n` temporaries and
+    runs its own backward, most of a marginal-likelihood step's time at 2,000 points. The
+    gradient needs one `A x n x n` pass: with ``W = (alpha alpha^T - K^-1) / 2`` (``K^-1`` from
+    LAPACK's ``potri``), ``d/d noise = tr W``, ``d/ds = sum(W * k)``, and through
+    ``G = s W * dk/dd2`` the scaled inputs ``z = X / l`` get ``4 (rowsum(G) z - G z)``, whence
+    ``d/dl = -sum_i (d/dz) z / l``. Only the lower triangles are formed (all of it is
+    symmetric). Value and gradients are tested against GPyTorch's
+    ``ExactMarginalLogLikelihood`` for every kernel; ``python -m benchmarks.bench_gp`` times a
+    step.
     """
 
     @staticmethod
-    def forward(ctx: Any, covar: Tensor, resid: Tensor) -> Tensor:
-        chol = psd_safe_cholesky(covar)
-        alpha = torch.cholesky_solve(resid.unsqueeze(-1), chol).squeeze(-1)
-        logdet = 2.0 * chol.diagonal(dim1=-2, dim2=-1).log().sum(-1)
-        ctx.save_for_backward(chol, alpha)
+    def forward(
+        ctx: Any,
+        kind: str,
+        inputs: Tensor,
+        lengthscale: Tensor,
+        outputscale: Tensor,
+        noise: Tensor,
+        resid: Tensor,
+    ) -> Tensor:
+        # Centred as GPyTorch's sq_dist centres (distances are unchanged; roundoff is smaller).
+        z = ((inputs - inputs.mean(-2, keepdim=True)) / lengthscale).contiguous()  # A x n x D
+        norms = z.square().sum(-1)
+        d2 = torch.baddbmm(norms.unsqueeze(-1) + norms.unsqueeze(-2), z, z.mT, alpha=-2.0)
+        d2.clamp_min_(0.0).diagonal(dim1=-2, dim2=-1).zero_()
+        k, dk = _stationary_profile(kind, d2)
+        del d2
+        covar = k * outputscale[:, None, None]
+        covar.diagonal(dim1=-2, dim2=-1).add_(noise.unsqueeze(-1))
+        factor = _factor_in_place(covar)
+        potrs = _lapack("potrs", factor)
+        alpha = resid.detach().clone().contiguous()
+        for a in range(alpha.shape[0]):
+            _, info = potrs(factor[a].numpy().T, alpha[a].numpy(), lower=0, overwrite_b=1)
+            assert info == 0, info  # potrs fails only on a bad argument
+        logdet = 2.0 * factor.diagonal(dim1=-2, dim2=-1).log().sum(-1)
+        ctx.save_for_backward(z, lengthscale, outputscale, factor, alpha, k, dk)
         n = resid.shape[-1]
         return -0.5 * (resid * alpha).sum(-1) - 0.5 * logdet - 0.5 * n * math.log(2 * math.pi)
 
     @staticmethod
-    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor, Tensor]:
-        chol, alpha = ctx.saved_tensors
-        g = grad.reshape(*grad.shape, 1, 1)
-        k_inv = torch.cholesky_inverse(chol)
-        outer = alpha.unsqueeze(-1) * alpha.unsqueeze(-2)
-        return 0.5 * g * (outer - k_inv), -grad.unsqueeze(-1) * alpha
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:
+        z, lengthscale, outputscale, factor, alpha, k, dk = ctx.saved_tensors
+        batch = alpha.shape[0]
+        # K^-1 into the lower triangle of a copy of the factor (the saved one may be needed by
+        # a second backward), then W = (alpha alpha^T - K^-1) g / 2 there, upper triangle zero.
+        w = factor.clone()
+        potri = _lapack("potri", w)
+        for a in range(batch):
+            _, info = potri(w[a].numpy().T, lower=0, overwrite_c=1)
+            assert info == 0, info  # the factor's diagonal is positive
+        w.neg_().baddbmm_(alpha.unsqueeze(-1), alpha.unsqueeze(-2)).tril_()
+        w.mul_((0.5 * grad).reshape(batch, 1, 1))
+        w_diag = w.diagonal(dim1=-2, dim2=-1)
+        d_noise = w_diag.sum(-1)
+        # sum over the full symmetric W * k: twice the lower triangle's, less the diagonal's.
+        d_outputscale = 2.0 * torch.einsum("aij,aij->a", w, k) - torch.einsum(
+            "ai,ai->a", w_diag, k.diagonal(dim1=-2, dim2=-1)
+        )
+        g = w.mul_(dk).mul_(outputscale[:, None, None])  # lower triangle of dL/dd2
+        # With G = g + g^T - diag(g): 4 (rowsum(G) z - G z); the diagonal terms cancel.
+        rows = g.sum(-1) + g.sum(-2)
+        d_z = 4.0 * (rows.unsqueeze(-1) * z - torch.bmm(g, z) - torch.bmm(g.mT, z))
+        d_lengthscale = -(d_z * z).sum(-2, keepdim=True) / lengthscale
+        d_resid = -grad.unsqueeze(-1) * alpha
+        return (
+            None,
+            None,
+            d_lengthscale.reshape(lengthscale.shape),
+            d_outputscale.reshape(outputscale.shape),
+            d_noise,
+            d_resid,
+        )
 
 
 def negative_log_marginal_likelihood(policy: ExactGPPolicy) -> Tensor:
     """The exact GP's training loss: minus the log marginal likelihood per data point, summed
     over the `A` outputs (GPyTorch's ``ExactMarginalLogLikelihood`` convention).
 
-    With the ``"cholesky"`` solver it is computed by :class:`_GaussianLogDensity` (same value
-    and gradient as GPyTorch's, tested); with ``"cg"`` by GPyTorch's iterative path. The GP
+    With the ``"cholesky"`` solver it is computed by :class:`_ExactGPLogDensity` (same value
+    and gradients as GPyTorch's, tested); with ``"cg"`` by GPyTorch's iterative path. The GP
     policies register no hyperparameter priors (plain type-II maximum likelihood), so there are
     no prior terms to add. Call it in train mode inside ``policy.solver_settings()``.
     """
@@ -214,9 +328,15 @@ def negative_log_marginal_likelihood(policy: ExactGPPolicy) -> Tensor:
     if policy.config.solver != "cholesky":
         mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
         return -mll(model(train_x), train_y).sum()
-    prior = model(train_x)
-    covar = model.likelihood(prior).lazy_covariance_matrix.to_dense()
-    log_density = _GaussianLogDensity.apply(covar, train_y - prior.mean)
+    scale = model.covar_module
+    log_density = _ExactGPLogDensity.apply(
+        policy.config.kernel,
+        train_x,
+        scale.base_kernel.lengthscale,
+        scale.outputscale,
+        model.likelihood.noise.squeeze(-1),
+        train_y - model.mean_module(train_x),
+    )
     return -log_density.sum() / train_y.shape[-1]
 
 

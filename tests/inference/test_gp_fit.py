@@ -5,6 +5,9 @@ from __future__ import annotations
 import gpytorch
 import pytest
 import torch
+from linear_operator.utils.cholesky import psd_safe_cholesky
+from linear_operator.utils.errors import NanError
+from linear_operator.utils.warnings import NumericalWarning
 
 import inference.gp
 from inference.fit import FitResult, NonFiniteLossError, fit
@@ -72,11 +75,24 @@ def test_exact_gp_fit_stops_with_a_clear_error_on_nan(monkeypatch, optimizer, so
         fit(policy, x, y, config=ExactGPFitConfig(optimizer=optimizer, max_steps=5))
 
 
-def test_custom_cholesky_loss_equals_gpytorch_mll_value_and_gradient():
+@pytest.mark.parametrize(
+    ("kernel", "mean"),
+    [("rbf", "constant"), ("matern12", "zero"), ("matern32", "constant"), ("matern52", "constant")],
+)
+def test_custom_cholesky_loss_equals_gpytorch_mll_value_and_gradient(kernel, mean):
+    # Distinct lengthscales per dimension and output, and a repeated training row (a zero
+    # off-diagonal distance, where Matern 1/2's derivative in the distance is unbounded).
     x, y = make_training_data(3, 2, num_rows=80)
-    policy = ExactGPPolicy(input_dim=3, action_dim=2, config=ExactGPConfig(kernel="matern52"))
+    x[1], y[1] = x[0], y[0]
+    policy = ExactGPPolicy(
+        input_dim=3, action_dim=2, config=ExactGPConfig(kernel=kernel, mean=mean)
+    )
     fit(policy, x, y, config=ExactGPFitConfig(max_steps=3), progress=False)
+    factor = torch.tensor([[0.5, 1.0, 2.0], [3.0, 0.7, 1.3]], dtype=policy.dtype)
     model = policy.model
+    kernel_module = model.covar_module.base_kernel
+    kernel_module.lengthscale = kernel_module.lengthscale.detach() * factor.unsqueeze(1)
+    model.likelihood.noise = torch.tensor([[0.05], [0.2]], dtype=policy.dtype)
     model.train()
     mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
     values, grads = [], []
@@ -91,9 +107,35 @@ def test_custom_cholesky_loss_equals_gpytorch_mll_value_and_gradient():
             values.append(loss.detach())
             grads.append([p.grad.clone() for p in model.parameters()])
     model.eval()
-    torch.testing.assert_close(values[0], values[1], rtol=1e-12, atol=1e-12)
+    assert len(grads[0]) == len(list(model.parameters())) >= 3
+    # GPyTorch's distance of the repeated row is sqrt(roundoff), about 1e-8, where Matern 1/2
+    # (not differentiable at 0) feels it; elsewhere the two agree to a few ulps.
+    rtol = 1e-7 if kernel == "matern12" else 1e-12
+    torch.testing.assert_close(values[0], values[1], rtol=rtol, atol=1e-14)
     for a, b in zip(*grads, strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-12)
+        torch.testing.assert_close(a, b, rtol=rtol, atol=1e-14)
+
+
+def test_in_place_factor_falls_back_to_linear_operators_jitter_and_nan_rules():
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(3, 6, 6, generator=g, dtype=torch.float64)
+    spd = x @ x.mT + 6.0 * torch.eye(6, dtype=torch.float64)
+    torch.testing.assert_close(
+        inference.gp._factor_in_place(spd.clone()).tril(), torch.linalg.cholesky(spd)
+    )
+    # The middle matrix is rank one: potrf stops there, and the whole batch goes to
+    # psd_safe_cholesky, which warns and adds jitter to it alone.
+    batch = spd.clone()
+    batch[1] = torch.ones(6, 6, dtype=torch.float64)
+    with pytest.warns(NumericalWarning, match="added jitter"):
+        factor = inference.gp._factor_in_place(batch.clone())
+    with pytest.warns(NumericalWarning, match="added jitter"):
+        expected = psd_safe_cholesky(batch)
+    torch.testing.assert_close(factor, expected)
+    torch.testing.assert_close(factor[0], torch.linalg.cholesky(spd[0]))
+    batch[2, 0, 0] = float("nan")
+    with pytest.raises(NanError):
+        inference.gp._factor_in_place(batch)
 
 
 def test_sparse_gp_fit_stops_with_a_clear_error_on_nan(monkeypatch):
