@@ -14,7 +14,12 @@ unless stated otherwise, each number the median of repeats:
 4. per-call cost of the controllers for one observation (and a batch of 16): exact GP at 1,000
    and 5,000 points, sparse GP, deep ensembles of 5 and 25 members; and, for comparison, one
    ``predict`` call (GPyTorch's path, which re-factorises the training covariance), the calls
-   timed side by side in rotating rounds (:func:`benchmarks.timing.time_rotating`).
+   timed side by side in rotating rounds (:func:`benchmarks.timing.time_rotating`);
+5. with ``--baseline-rev REV``, one exact-GP marginal-likelihood step (loss and gradient) of
+   today's ``inference/gp.py`` against the same step of that file at git revision ``REV``, on
+   the same conditioned policy, in rotating rounds, for each kernel of the scaling study at the
+   ``baseline_points`` sizes (default: 2,000 windows of the scaling study's HalfCheetah k = 5
+   input, D = 113, where its exact-GP fits cost most).
 
 From ``large_n`` (5,000) points one exact-GP step or ``predict`` call takes tens of seconds
 here: those are timed ``large_n_repeats`` times (3 by default, alternating), without a warm-up
@@ -26,6 +31,8 @@ run):
 
     nice -n 10 .venv/bin/python -m benchmarks.bench_gp --threads 1
     nice -n 10 .venv/bin/python -m benchmarks.bench_gp --quick
+    nice -n 10 .venv/bin/python -m benchmarks.bench_gp --baseline-only --baseline-rev REV \
+        --output benchmarks/results/gp_step_vs_baseline.json
 
 It prints a table and writes JSON with its command (``benchmarks/results/gp.json`` by default).
 :func:`run_gp_benchmark` runs it for a :class:`GPBenchmarkConfig` (``benchmarks/run_all.py``).
@@ -44,6 +51,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from benchmarks.machine import git_revision
 from checks.cli import CommandParser, exit_quietly_on_interrupt, integer, output_file, run_command
 
 PROG = "python -m benchmarks.bench_gp"
@@ -60,6 +68,17 @@ def build_parser() -> argparse.ArgumentParser:
         type=integer(minimum=1, maximum=os.cpu_count() or 1),
         default=1,
         help="torch.set_num_threads, at most the machine's cores (default 1)",
+    )
+    parser.add_argument(
+        "--baseline-rev",
+        type=git_revision,
+        metavar="REV",
+        help="also time an exact-GP step of inference/gp.py as of this git revision",
+    )
+    parser.add_argument(
+        "--baseline-only",
+        action="store_true",
+        help="time only that comparison (needs --baseline-rev)",
     )
     parser.add_argument(
         "--output",
@@ -80,7 +99,13 @@ if __name__ == "__main__":
 import torch
 
 from benchmarks.machine import describe_machine, finish_machine
-from benchmarks.timing import RotatingTimes, command_line, time_rotating, write_json
+from benchmarks.timing import (
+    RotatingTimes,
+    command_line,
+    load_module_at,
+    time_rotating,
+    write_json,
+)
 from inference.ensemble import DeepEnsembleFitConfig
 from inference.fit import fit
 from inference.gp import ExactGPFitConfig, SparseGPFitConfig, negative_log_marginal_likelihood
@@ -135,6 +160,12 @@ class GPBenchmarkConfig:
     """Deep-ensemble sizes of the controller timings."""
     ensemble_steps: int = 50
     """Fit steps of those ensembles (their speed does not depend on how well they fit)."""
+    baseline_points: tuple[tuple[int, int], ...] = ((2000, 113),)
+    """`(n, D)` sizes of the ``--baseline-rev`` step comparison."""
+    baseline_kernels: tuple[str, ...] = ("rbf", "matern52")
+    """Kernels of that comparison (the scaling study's ``gp_kernels``)."""
+    baseline_rounds: int = 3
+    """Rotating rounds of that comparison (one step per variant and round)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -147,6 +178,7 @@ class GPBenchmarkConfig:
             "large_n_repeats",
             "controller_repeats",
             "ensemble_steps",
+            "baseline_rounds",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -406,62 +438,146 @@ def policy_samples(family: str, info: dict[str, Any]) -> int:
     return info["num_members"] if family == "ensemble" else 1
 
 
+def bench_against_baseline(
+    revision: str,
+    points: tuple[tuple[int, int], ...],
+    kernels: tuple[str, ...],
+    rounds: int,
+    log: Callable[[dict[str, Any]], None],
+) -> list[dict[str, Any]]:
+    """One exact-GP step of today's loss and of ``revision``'s, side by side (see the module
+    docstring, part 5)."""
+    import inference.gp
+
+    baseline = load_module_at(revision, "inference/gp.py")
+    # Importing the old module registered its fit routines with inference.fit: today's are put
+    # back, so nothing but the timed loss comes from the old file.
+    fit.register(ExactGPPolicy, inference.gp.fit_exact_gp)
+    fit.register(SparseGPPolicy, inference.gp.fit_sparse_gp)
+    rows = []
+    for n, dim in points:
+        x, y = make_problem(n, dim, seed=0)
+        for kernel in kernels:
+            policy = ExactGPPolicy(
+                input_dim=dim, action_dim=ACTION_DIM, config=ExactGPConfig(kernel=kernel)
+            )
+            fit(policy, x, y, config=ExactGPFitConfig(max_steps=0), progress=False)
+            model = policy.model
+            values: dict[str, float] = {}
+
+            def step(module: Any, name: str, policy=policy, model=model, values=values) -> None:
+                model.train()
+                with policy.solver_settings():
+                    model.zero_grad(set_to_none=True)
+                    loss = module.negative_log_marginal_likelihood(policy)
+                    loss.backward()
+                values[name] = float(loss.detach())
+
+            times = time_rotating(
+                {
+                    "today": lambda step=step: step(inference.gp, "today"),
+                    "baseline": lambda step=step: step(baseline, "baseline"),
+                },
+                rounds=rounds,
+                calls={"today": 1, "baseline": 1},
+            )
+            model.eval()
+            row = {
+                "n": n,
+                "input_dim": dim,
+                "kernel": kernel,
+                "baseline_rev": revision,
+                "today_step_s": times.median("today"),
+                "baseline_step_s": times.median("baseline"),
+                "baseline_over_today": times.ratio("baseline", "today"),
+                # The two losses are the same function: a speed-up that changed it is a bug.
+                "loss_difference": abs(values["today"] - values["baseline"]),
+                "rounds": rounds,
+                "times": times.to_json(),
+            }
+            log(row)
+            rows.append(row)
+    return rows
+
+
 def format_table(results: dict[str, Any]) -> str:
     lines = [f"threads={results['machine']['torch_threads']}  quick={results['meta']['quick']}"]
-    lines.append("\nExact GP marginal likelihood (6 outputs)")
-    lines.append(
-        f"{'n':>6} {'D':>4} {'solver':>9} {'ran':>9} {'s/step':>9} {'runs':>4} {'fit s':>8} "
-        f"{'evals':>6} {'conv':>5}   (fit: default L-BFGS, at most 100 iterations)"
-    )
-    for row in results["exact_gp_vs_n"] + results["exact_gp_vs_dim"]:
-        fit_s = f"{row['fit_s']:8.1f}" if "fit_s" in row else f"{'-':>8}"
-        evals = f"{row['fit_evaluations']:6d}" if "fit_s" in row else f"{'-':>6}"
-        conv = f"{row['fit_converged']!s:>5}" if "fit_s" in row else f"{'-':>5}"
+    if "exact_gp_vs_n" in results:
+        lines.append("\nExact GP marginal likelihood (6 outputs)")
         lines.append(
-            f"{row['n']:>6} {row['input_dim']:>4} {row['solver']:>9} {row['solver_used']:>9} "
-            f"{row['step_s']:9.3f} {row['step_repeats']:>4} {fit_s} {evals} {conv}"
-            + (
-                f"   Cholesky/CG {row['cholesky_over_cg']['of_medians']:.2f}x"
-                if "cholesky_over_cg" in row
-                else ""
+            f"{'n':>6} {'D':>4} {'solver':>9} {'ran':>9} {'s/step':>9} {'runs':>4} {'fit s':>8} "
+            f"{'evals':>6} {'conv':>5}   (fit: default L-BFGS, at most 100 iterations)"
+        )
+        for row in results["exact_gp_vs_n"] + results["exact_gp_vs_dim"]:
+            fit_s = f"{row['fit_s']:8.1f}" if "fit_s" in row else f"{'-':>8}"
+            evals = f"{row['fit_evaluations']:6d}" if "fit_s" in row else f"{'-':>6}"
+            conv = f"{row['fit_converged']!s:>5}" if "fit_s" in row else f"{'-':>5}"
+            lines.append(
+                f"{row['n']:>6} {row['input_dim']:>4} {row['solver']:>9} {row['solver_used']:>9} "
+                f"{row['step_s']:9.3f} {row['step_repeats']:>4} {fit_s} {evals} {conv}"
+                + (
+                    f"   Cholesky/CG {row['cholesky_over_cg']['of_medians']:.2f}x"
+                    if "cholesky_over_cg" in row
+                    else ""
+                )
             )
-        )
-    lines.append("\nSparse variational GP (minibatch ELBO)")
-    lines.append(
-        f"{'n':>7} {'M':>4} {'batch':>5} {'steps':>5} {'init s':>7} {'s/step':>7} {'fit s':>7} "
-        f"{'rmse':>6} {'rmse0':>6}"
-    )
-    for row in results["sparse_gp"]:
+        lines.append("\nSparse variational GP (minibatch ELBO)")
         lines.append(
-            f"{row['n']:>7} {row['num_inducing']:>4} {row['batch_size']:>5} {row['num_steps']:>5} "
-            f"{row['init_s']:7.2f} {row['step_s']:7.4f} {row['fit_s']:7.1f} "
-            f"{row['heldout_rmse']:6.3f} {row['heldout_rmse_of_mean_predictor']:6.3f}"
+            f"{'n':>7} {'M':>4} {'batch':>5} {'steps':>5} {'init s':>7} {'s/step':>7} {'fit s':>7} "
+            f"{'rmse':>6} {'rmse0':>6}"
         )
-    lines.append("\nControllers, HalfCheetah-sized (43 inputs, 6 outputs), per call")
-    lines.append(
-        f"{'family':>10} {'size':>10} {'setup s':>8} {'1 obs ms':>9} {'16 obs ms':>9} "
-        f"{'predict ms':>10} {'rounds':>6}"
-    )
-    for row in results["controllers"]:
-        size = (
-            f"n={row['n']}"
-            if "n" in row
-            else f"M={row['num_inducing']}"
-            if "num_inducing" in row
-            else f"K={row['num_members']}"
-        )
+        for row in results["sparse_gp"]:
+            lines.append(
+                f"{row['n']:>7} {row['num_inducing']:>4} {row['batch_size']:>5} "
+                f"{row['num_steps']:>5} {row['init_s']:7.2f} {row['step_s']:7.4f} "
+                f"{row['fit_s']:7.1f} "
+                f"{row['heldout_rmse']:6.3f} {row['heldout_rmse_of_mean_predictor']:6.3f}"
+            )
+        lines.append("\nControllers, HalfCheetah-sized (43 inputs, 6 outputs), per call")
         lines.append(
-            f"{row['family']:>10} {size:>10} {row['setup_s']:8.3f} {1e3 * row['call_1_s']:9.3f} "
-            f"{1e3 * row['call_16_s']:9.3f} {1e3 * row['predict_1_s']:10.2f} "
-            f"{row['predict_repeats']:>6}"
+            f"{'family':>10} {'size':>10} {'setup s':>8} {'1 obs ms':>9} {'16 obs ms':>9} "
+            f"{'predict ms':>10} {'rounds':>6}"
         )
+        for row in results["controllers"]:
+            size = (
+                f"n={row['n']}"
+                if "n" in row
+                else f"M={row['num_inducing']}"
+                if "num_inducing" in row
+                else f"K={row['num_members']}"
+            )
+            lines.append(
+                f"{row['family']:>10} {size:>10} {row['setup_s']:8.3f} "
+                f"{1e3 * row['call_1_s']:9.3f} {1e3 * row['call_16_s']:9.3f} "
+                f"{1e3 * row['predict_1_s']:10.2f} "
+                f"{row['predict_repeats']:>6}"
+            )
+    if "exact_gp_step_vs_baseline" in results:
+        lines.append("\nExact GP step (loss + gradient), today against a baseline revision")
+        lines.append(
+            f"{'n':>6} {'D':>4} {'kernel':>9} {'today s':>8} {'base s':>8} {'base/today':>10} "
+            f"{'rounds':>6} {'|dloss|':>8}"
+        )
+        for row in results["exact_gp_step_vs_baseline"]:
+            lines.append(
+                f"{row['n']:>6} {row['input_dim']:>4} {row['kernel']:>9} "
+                f"{row['today_step_s']:8.3f} {row['baseline_step_s']:8.3f} "
+                f"{row['baseline_over_today']['median_of_rounds']:10.2f} {row['rounds']:>6} "
+                f"{row['loss_difference']:8.1e}   (baseline {row['baseline_rev']})"
+            )
     return "\n".join(lines)
 
 
 def run_gp_benchmark(
-    config: GPBenchmarkConfig, log: Callable[[dict[str, Any]], None] | None = None
+    config: GPBenchmarkConfig,
+    log: Callable[[dict[str, Any]], None] | None = None,
+    *,
+    baseline_rev: str | None = None,
+    baseline_only: bool = False,
 ) -> dict[str, Any]:
-    """Run every part at the sizes of ``config``; ``log`` gets each row as it is measured."""
+    """Run every part at the sizes of ``config`` (only the baseline comparison with
+    ``baseline_only``; it runs where ``baseline_rev`` names a revision); ``log`` gets each row
+    as it is measured."""
     if log is None:
 
         def log(row: dict[str, Any]) -> None:
@@ -480,6 +596,19 @@ def run_gp_benchmark(
         },
         "machine": describe_machine(),
     }
+    if baseline_rev is not None:
+        results["meta"]["baseline_rev"] = baseline_rev
+        results["exact_gp_step_vs_baseline"] = bench_against_baseline(
+            baseline_rev,
+            config.baseline_points,
+            config.baseline_kernels,
+            config.baseline_rounds,
+            log,
+        )
+    if baseline_only:
+        finish_machine(results["machine"])
+        results["meta"]["total_s"] = time.perf_counter() - started
+        return results
     results["exact_gp_vs_n"] = bench_exact_n(
         config.exact_sizes,
         config.converge_max_n,
@@ -512,10 +641,15 @@ def run_gp_benchmark(
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.baseline_only and args.baseline_rev is None:
+        parser.error("--baseline-only needs --baseline-rev REV")
     torch.set_num_threads(args.threads)
     config = GPBenchmarkConfig.quick() if args.quick else GPBenchmarkConfig()
-    results = run_gp_benchmark(config)
+    results = run_gp_benchmark(
+        config, baseline_rev=args.baseline_rev, baseline_only=args.baseline_only
+    )
     results["meta"]["command"] = command_line("python -m benchmarks.bench_gp", argv)
     print(format_table(results))
     write_json(args.output, results)

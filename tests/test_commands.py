@@ -157,6 +157,8 @@ def _malformed(tmp_path: Path) -> list[tuple[str, list[str], str]]:
         (bench + "bench_furuta_transfer", ["--num-demos", "1e9"], "expected an integer"),
         (bench + "bench_gp", ["--threads", "0"], "--threads: must be an integer in [1,"),
         (bench + "bench_gp", ["--output", bad_out], "is not a directory"),
+        (bench + "bench_gp", ["--baseline-only"], "--baseline-only needs --baseline-rev"),
+        (bench + "bench_gp", ["--baseline-rev", "no-such-rev"], "is not a commit"),
         (bench + "bench_low_dim_envs", ["--quick", "--smoke"], "not allowed with argument"),
         (bench + "bench_low_dim_envs", ["--furuta-episodes", "0"], "must be an integer in [1,"),
         (bench + "bench_mujoco_steps", ["--rounds", "0"], "--rounds: must be an integer in [1,"),
