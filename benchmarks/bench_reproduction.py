@@ -16,6 +16,11 @@ workers, less its trials' wall time. A run still in its first sitting (no manife
 profiled from its finished trials, their fit times from the trials' own tables, without the
 runner's time (``runner_overhead_s`` null).
 
+A reproduction study whose run directory is not under ``--runs-dir`` (run directories stay on
+the machine that ran them) but which is published under ``--published-dir`` (``reports/paper``)
+is profiled from its published manifest: its trial records and fit table, grouped by the trial
+ids (:func:`profile_published`).
+
 CPU time is the measure because the reproduction may run while other work holds the cores; the
 projected wall time is the projected CPU time over ``--workers``, the fastest two busy workers
 can go (a run that leaves a core idle at its end takes longer).
@@ -284,6 +289,71 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
     }
 
 
+def _group_of_tid(tid: str) -> tuple[str, ...]:
+    """A trial's group from its id (``stage/name=value,...-<hash>``, the body cut at 80
+    characters by :func:`studies.study.trial_id`: a cut body's last field is not read)."""
+    stage, rest = tid.split("/", 1)
+    body = rest.rsplit("-", 1)[0]
+    pairs = body.split(",")
+    if len(body) >= 80:
+        pairs = pairs[:-1]
+    fields = dict(p.split("=", 1) for p in pairs if "=" in p)
+    return (stage, *(fields[f] for f in GROUP_FIELDS if f in fields))
+
+
+def profile_published(study_dir: Path, study_name: str) -> dict[str, Any]:
+    """The profile of a published study (``reports/paper/<study>``) whose run directory is not
+    on this machine: its manifest's trial records (CPU and wall time per trial) and its fit
+    table, grouped as :func:`profile_study` groups (from the trial ids). It was complete when
+    published, so done is projected."""
+    from studies.store import sittings_wall_s
+
+    manifest = json.loads((study_dir / "manifest.json").read_text())
+    rows: dict[tuple[str, ...], dict[str, Any]] = {}
+    for tid, record in manifest["trial_records"].items():
+        group = _group_of_tid(tid)
+        entry = rows.setdefault(
+            group,
+            {
+                "study": study_name,
+                "group": list(group),
+                "trials_done": 0,
+                "trials_total": 0,
+                "cpu_s_done": 0.0,
+                "wall_s_done": 0.0,
+                "cpu_s_projected": 0.0,
+                "cells_unmeasured": 0,
+                "trials_cached": 0,
+                "projected_from": "published run",
+            },
+        )
+        cpu = record.get("cpu_time_s") or 0.0
+        entry["trials_done"] += 1
+        entry["trials_total"] += 1
+        entry["cpu_s_done"] += cpu
+        entry["cpu_s_projected"] += cpu
+        entry["wall_s_done"] += record["wall_time_s"]
+    fits = _fit_seconds(study_dir, study_name)
+    for group, entry in rows.items():
+        fit = sum(s for g, s in fits.items() if tuple(g) == tuple(group[1 : 1 + len(g)]))
+        entry["fit_s_done"] = fit
+        entry["fit_share"] = fit / entry["wall_s_done"] if entry["wall_s_done"] else None
+    workers = int(manifest.get("workers") or 1)
+    sittings = sittings_wall_s(manifest)
+    trial_wall = sum(r["wall_time_s"] for r in manifest["trial_records"].values())
+    return {
+        "study": study_name,
+        "run_dir": str(study_dir),
+        "config_profile": manifest.get("profile"),
+        "complete": bool(manifest.get("complete")),
+        "workers": workers,
+        "sittings_wall_s": sittings,
+        "has_manifest": True,
+        "runner_overhead_s": max(sittings * workers - trial_wall, 0.0),
+        "rows": sorted(rows.values(), key=lambda r: r["group"]),
+    }
+
+
 def domain_summary(studies: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The profile's rows summed per study and domain (a group's second field; ``""`` for a
     study whose keys name no domain): trials, CPU seconds done and projected, and how many of
@@ -317,6 +387,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=REPO_ROOT / "reports/runs/paper",
         help="the reproduction's runs (default: reports/runs/paper)",
+    )
+    parser.add_argument(
+        "--published-dir",
+        type=Path,
+        default=REPO_ROOT / "reports/paper",
+        help="published studies, profiled from their manifests where --runs-dir lacks their run "
+        "(default: reports/paper)",
     )
     parser.add_argument("--profile", default="paper", help="the profile projected (default paper)")
     parser.add_argument(
@@ -354,10 +431,22 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         for d in sorted(args.runs_dir.iterdir())
         if (d / "run.json").is_file()
     }
-    order = [n for n in REPRODUCTION_STUDIES if n in found] + sorted(
+    # A study published elsewhere whose run is not here (the run directories stay on the
+    # machine that ran them) is profiled from its published manifest.
+    published = {
+        name: args.published_dir / name
+        for name in REPRODUCTION_STUDIES
+        if name not in found and (args.published_dir / name / "manifest.json").is_file()
+    }
+    order = [n for n in REPRODUCTION_STUDIES if n in found or n in published] + sorted(
         n for n in found if n not in REPRODUCTION_STUDIES
     )
-    studies = [profile_study(found[name], name, args.profile) for name in order]
+    studies = [
+        profile_study(found[name], name, args.profile)
+        if name in found
+        else profile_published(published[name], name)
+        for name in order
+    ]
     if not studies:
         print(f"{PROG}: error: no study run under {args.runs_dir}", file=sys.stderr)
         return 2

@@ -49,6 +49,7 @@ def test_a_first_pass_projects_the_full_profile_cell_by_cell(first_pass):
 def test_the_command_prints_the_table_and_writes_json(first_pass, capsys):
     out = first_pass / "profile.json"
     args = ["--runs-dir", str(first_pass / "runs"), "--profile", "smoke", "--out", str(out)]
+    args += ["--published-dir", str(first_pass / "nothing published")]
     assert main(args) == 0
     printed = capsys.readouterr().out
     assert "| toy | estimate" in printed and "projected:" in printed
@@ -225,3 +226,55 @@ def test_trials_a_narrowed_profile_left_out_are_not_counted(first_pass, monkeypa
         assert rows[stage]["trials_done"] == len(kept) == 1
         assert rows[stage]["trials_total"] == 2
         assert rows[stage]["cpu_s_done"] == pytest.approx(sum(r["cpu_time_s"] for r in kept))
+
+
+def test_a_published_study_is_profiled_from_its_manifest(first_pass, tmp_path):
+    import shutil
+
+    from benchmarks.bench_reproduction import _group_of_tid, profile_published
+
+    # What publishing keeps of a run: its manifest and tables, not its trial directories.
+    run_dir = first_pass / "runs" / "toy"
+    published = tmp_path / "toy"
+    published.mkdir()
+    shutil.copy(run_dir / "manifest.json", published / "manifest.json")
+    shutil.copytree(run_dir / "tables", published / "tables")
+    from_run = profile_study(run_dir, "toy", "smoke")
+    from_manifest = profile_published(published, "toy")
+    assert [r["group"] for r in from_manifest["rows"]] == [r["group"] for r in from_run["rows"]]
+    for a, b in zip(from_manifest["rows"], from_run["rows"], strict=True):
+        assert a["trials_done"] == a["trials_total"] == b["trials_done"]
+        assert a["cpu_s_done"] == a["cpu_s_projected"] == pytest.approx(b["cpu_s_done"])
+        assert a["projected_from"] == "published run"
+    assert from_manifest["runner_overhead_s"] == pytest.approx(from_run["runner_overhead_s"])
+    # Group fields are read from the ids; a body cut at 80 characters loses its last field.
+    assert _group_of_tid("trial/domain=Furuta,family=bbb,seed_index=0-0123456789") == (
+        "trial",
+        "Furuta",
+        "bbb",
+    )
+    body = "domain=Swimmer,gate=detector,ordering=poc,protocol=paper,seed_index=2,setting=a:b:c"
+    assert len(body) > 80
+    assert _group_of_tid(f"learner/{body[:80]}-0123456789") == (
+        "learner",
+        "Swimmer",
+        "detector",
+        "paper",
+    )
+    body = "domain=Swimmer,gate=detector,ordering=random-0-of-a-long-name-here,protocol=paper"
+    assert _group_of_tid(f"learner/{body[:80]}-0123456789") == ("learner", "Swimmer", "detector")
+
+
+def test_the_command_profiles_a_published_study_without_a_run_here(first_pass, tmp_path, capsys):
+    import shutil
+
+    # A reproduction study published under --published-dir, its run directory elsewhere.
+    target = tmp_path / "paper" / "uncertainty_reward"
+    target.mkdir(parents=True)
+    shutil.copy(first_pass / "runs" / "toy" / "manifest.json", target / "manifest.json")
+    out = tmp_path / "profile.json"
+    args = ["--runs-dir", str(first_pass / "runs"), "--profile", "smoke", "--out", str(out)]
+    assert main([*args, "--published-dir", str(tmp_path / "paper")]) == 0
+    data = json.loads(out.read_text())
+    assert [s["study"] for s in data["studies"]] == ["uncertainty_reward", "toy"]
+    assert "| uncertainty_reward | estimate |" in capsys.readouterr().out
