@@ -476,9 +476,9 @@ PROFILES: dict[str, dict] = {
     # The reproduction: all four domains with the original's MuJoCo settings, the paper's
     # protocol, one ordering of contexts 0..9 per seed (five, as the original's five runs) with
     # the original's grid. The thakur2019-code protocol (its 25-member ensemble refitted at
-    # every request) would add about 6.5 CPU-hours, 5.6 of them on MuJoCo, and is left out to keep
-    # the reproduction in its 8 hours (benchmarks/README.md, "Where the reproduction stands");
-    # --set protocols=[paper,thakur2019-code] brings it back.
+    # every request) would add about 6.5 CPU-hours (partly estimated), most of them on MuJoCo,
+    # and is left out to keep the reproduction in its 8 hours (benchmarks/README.md, "The
+    # levers applied"); --set protocols=[paper,thakur2019-code] brings it back.
     "paper": {
         "num_seeds": 5,
         "domains": list(DOMAINS),

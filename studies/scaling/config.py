@@ -458,9 +458,9 @@ PROFILES: dict[str, dict] = {
         "num_seeds": 5,
         "domains": list(DOMAINS),
         # The paper's Fig. 2 compares the GP with BBB, and only those two run here: the other
-        # families would more than double the study's cost (measured per family in
-        # benchmarks/README.md, "Where the reproduction stands") and the reproduction would
-        # not fit its 8 hours. They stay one --set away (<section>.families). At n = 20,000 the
+        # families would nearly double the study's cost (projected per family in
+        # benchmarks/README.md, "The levers applied") and the reproduction would not fit its
+        # 8 hours. They stay one --set away (<section>.families). At n = 20,000 the
         # exact GP's row is its sparse fallback (exact_gp_max_points). On the MuJoCo domains
         # the sparse GP takes 128 inducing points and minibatches of 256 (the uncertainty
         # study's 256 and 1,024 cost 0.27 CPU-s a step on HalfCheetah, 0.033 here:
