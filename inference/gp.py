@@ -199,6 +199,15 @@ def _lapack(name: str, factor: Tensor) -> Any:
     return lapack.get_lapack_funcs(name, (factor[0].numpy(),))
 
 
+def _in_place(result: np.ndarray, target: np.ndarray, routine: str, info: int) -> None:
+    """Check a LAPACK call that was to overwrite ``target``; copy its ``result`` there where
+    f2py worked on a copy (an operand not in Fortran order)."""
+    if info != 0:
+        raise RuntimeError(f"LAPACK {routine} returned info={info}")
+    if not np.shares_memory(result, target):
+        target[...] = result
+
+
 def _factor_in_place(covar: Tensor) -> Tensor:
     """Cholesky factors of a batch of SPD matrices, overwriting ``covar``.
 
@@ -207,14 +216,15 @@ def _factor_in_place(covar: Tensor) -> Tensor:
     the diagonal, the strict upper triangle keeps ``covar``'s entries (``potrs`` and ``potri``
     read one triangle only). torch's ``cholesky_ex`` and ``cholesky_inverse`` copy each batch
     to column order and back, half their time at `6 x 2000 x 2000`
-    (``python -m benchmarks.bench_gp``). Where a matrix is not
-    numerically positive definite (or holds a NaN) the batch goes to linear_operator's
-    ``psd_safe_cholesky`` instead: its jitter-on-failure rule, warnings and errors apply.
+    (``python -m benchmarks.bench_gp``). Where a matrix is not numerically positive definite
+    (or holds a NaN) the batch goes to linear_operator's ``psd_safe_cholesky`` instead: its
+    jitter-on-failure rule, warnings and errors apply (its factor is returned in C order too).
     """
     if gpytorch.settings.verbose_linalg.on():
         gpytorch.settings.verbose_linalg.logger.debug(
             f"Running Cholesky on a matrix of size {covar.shape}."
         )
+    covar = covar.contiguous()  # potrf works in place on C-ordered matrices only
     diagonal = covar.diagonal(dim1=-2, dim2=-1).clone()
     if not torch.isnan(covar).any():
         potrf = _lapack("potrf", covar)
@@ -230,7 +240,7 @@ def _factor_in_place(covar: Tensor) -> Tensor:
     upper = covar.triu(1)
     full = upper + upper.mT + torch.diag_embed(diagonal)
     with gpytorch.settings.verbose_linalg(False):
-        return psd_safe_cholesky(full)
+        return psd_safe_cholesky(full).contiguous()
 
 
 class _ExactGPLogDensity(torch.autograd.Function):
@@ -272,8 +282,9 @@ class _ExactGPLogDensity(torch.autograd.Function):
         potrs = _lapack("potrs", factor)
         alpha = resid.detach().clone().contiguous()
         for a in range(alpha.shape[0]):
-            _, info = potrs(factor[a].numpy().T, alpha[a].numpy(), lower=0, overwrite_b=1)
-            assert info == 0, info  # potrs fails only on a bad argument
+            target = alpha[a].numpy()
+            result, info = potrs(factor[a].numpy().T, target, lower=0, overwrite_b=1)
+            _in_place(result, target, "potrs", info)
         logdet = 2.0 * factor.diagonal(dim1=-2, dim2=-1).log().sum(-1)
         ctx.save_for_backward(z, lengthscale, outputscale, factor, alpha, k, dk)
         n = resid.shape[-1]
@@ -288,8 +299,9 @@ class _ExactGPLogDensity(torch.autograd.Function):
         w = factor.clone()
         potri = _lapack("potri", w)
         for a in range(batch):
-            _, info = potri(w[a].numpy().T, lower=0, overwrite_c=1)
-            assert info == 0, info  # the factor's diagonal is positive
+            target = w[a].numpy().T
+            result, info = potri(target, lower=0, overwrite_c=1)
+            _in_place(result, target, "potri", info)
         w.neg_().baddbmm_(alpha.unsqueeze(-1), alpha.unsqueeze(-2)).tril_()
         w.mul_((0.5 * grad).reshape(batch, 1, 1))
         w_diag = w.diagonal(dim1=-2, dim2=-1)

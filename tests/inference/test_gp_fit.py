@@ -116,6 +116,38 @@ def test_custom_cholesky_loss_equals_gpytorch_mll_value_and_gradient(kernel, mea
         torch.testing.assert_close(a, b, rtol=rtol, atol=1e-14)
 
 
+def test_the_loss_through_linear_operators_factor_equals_gpytorchs(monkeypatch):
+    # Where potrf fails the factor comes from psd_safe_cholesky, in its own memory order: the
+    # solves and the inverse must read it as well. potrf is made to fail on a PD batch.
+    real = inference.gp._lapack
+
+    def failing_potrf(name, factor):
+        return (lambda a, **kw: (a, 1)) if name == "potrf" else real(name, factor)
+
+    x, y = make_training_data(3, 2, num_rows=50)
+    policy = ExactGPPolicy(input_dim=3, action_dim=2, config=ExactGPConfig(kernel="matern32"))
+    fit(policy, x, y, config=ExactGPFitConfig(max_steps=2), progress=False)
+    model = policy.model
+    model.train()
+    mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
+    results = []
+    with policy.solver_settings():
+        for loss_fn in (
+            lambda: -mll(model(policy.train_inputs_z), policy.train_targets_z).sum(),
+            lambda: inference.gp.negative_log_marginal_likelihood(policy),
+        ):
+            monkeypatch.setattr(inference.gp, "_lapack", failing_potrf)
+            model.zero_grad()
+            loss = loss_fn()
+            loss.backward()
+            results.append((loss.detach(), [p.grad.clone() for p in model.parameters()]))
+    model.eval()
+    (v0, g0), (v1, g1) = results
+    torch.testing.assert_close(v0, v1, rtol=1e-12, atol=1e-14)
+    for a, b in zip(g0, g1, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-14)
+
+
 def test_in_place_factor_falls_back_to_linear_operators_jitter_and_nan_rules():
     g = torch.Generator().manual_seed(0)
     x = torch.randn(3, 6, 6, generator=g, dtype=torch.float64)
