@@ -167,6 +167,12 @@ def build_parser() -> argparse.ArgumentParser:
         "directory is missing, and pack every unpublished run there after the sitting",
     )
     reproduce.add_argument(
+        "--checkpoint-minutes",
+        type=number(positive=True),
+        metavar="M",
+        help="with --handover: also pack the running study there every M minutes",
+    )
+    reproduce.add_argument(
         "--no-progress", action="store_true", help="a plain line per trial, even on a terminal"
     )
 
@@ -229,6 +235,8 @@ def _command_reproduce(args: argparse.Namespace) -> int:
     for name in names:
         if args.profile not in get_study(name).profiles:
             raise _UsageError(f"study {name} has no profile {args.profile!r}")
+    if args.checkpoint_minutes is not None and args.handover is None:
+        raise _UsageError("--checkpoint-minutes needs --handover (where the checkpoints go)")
     if args.out.resolve() == args.runs_dir.resolve():
         raise _UsageError(
             "--out and --runs-dir must differ (runs are published from one to the other)"
@@ -251,6 +259,7 @@ def _command_reproduce(args: argparse.Namespace) -> int:
             progress=False if args.no_progress else None,
             num_seeds=args.num_seeds,
             handover=args.handover,
+            checkpoint_minutes=args.checkpoint_minutes,
         )
     except (RunConflict, EngineError, RunError, ConfigError) as err:
         raise _UsageError(str(err)) from None

@@ -20,7 +20,9 @@ those as not measured yet:
 
 ``--handover DIR`` carries unfinished runs across machines, for sittings whose ignored files end
 with them (a session here starts from a fresh checkout): each unfinished run is packed into
-``DIR/<study>.tar.xz`` after the sitting (commit it) and unpacked before the next one.
+``DIR/<study>.tar.xz`` after the sitting (commit it) and unpacked before the next one;
+``--checkpoint-minutes M`` packs the running study there every M minutes as well, for a machine
+that may be shut down before the sitting ends.
 
 A published study directory is a run directory without its ``trials/``, so
 :func:`studies.store.load_run` and the notebooks read it like any run.
@@ -32,9 +34,14 @@ resume).
 
 from __future__ import annotations
 
+import contextlib
 import json
+import lzma
 import os
 import shutil
+import sys
+import tarfile
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -123,6 +130,7 @@ def reproduce(
     progress: bool | None = None,
     num_seeds: int | None = None,
     handover: Path | str | None = None,
+    checkpoint_minutes: float | None = None,
 ) -> ReproductionSummary:
     """Run (or resume) ``profile`` of every study in ``studies``; publish when all are complete.
 
@@ -130,7 +138,9 @@ def reproduce(
     ignored files end with it): before the sitting, a study whose run directory is missing is
     unpacked from ``HANDOVER/<study>.tar.xz`` (:func:`unpack_handover`); after it, every run that
     is not published is packed there (:func:`pack_handover`), and a published study's archive is
-    removed.
+    removed. ``checkpoint_minutes`` also packs the running study's run there every that many
+    minutes during the sitting, so a machine that is shut down mid-sitting loses at most that
+    much work, not the sitting (commit the archive as it changes).
 
     ``num_seeds`` runs a first pass with fewer seeds than the profile's: every cell of every
     study gets its first seeds, so :mod:`benchmarks.bench_reproduction` can project the whole
@@ -142,11 +152,14 @@ def reproduce(
         KeyError: a study is not registered, or lacks ``profile``.
         studies.config.ConfigError: ``num_seeds`` is not a valid seed count for a study.
         studies.runner.RunConflict: a run directory holds another config.
+        ValueError: ``checkpoint_minutes`` without ``handover``, or not positive.
     """
     from studies.config import ConfigError, resolve_config
     from studies.registry import get_study
     from studies.runner import run_study
 
+    if checkpoint_minutes is not None and (handover is None or not checkpoint_minutes > 0):
+        raise ValueError("checkpoint_minutes needs a handover directory and must be positive")
     # Every config is resolved and checked before the first trial runs.
     planned = []
     first_pass = False
@@ -182,19 +195,29 @@ def reproduce(
             if left <= 0:
                 not_started.append(study.name)
                 continue
-        summary = run_study(
-            study,
-            config,
-            profile=profile,
-            out=runs_dir / study.name,
-            workers=workers,
-            max_minutes=left,
-            cache_dir=cache_dir,
-            progress=progress,
-            # The runs follow the profile: where it drops grid values (a cell cut to keep the
-            # reproduction in its budget), their stored trials are kept and left out.
-            narrow=True,
+        checkpoint = (
+            _Checkpoints(
+                runs_dir / study.name,
+                Path(handover) / f"{study.name}{HANDOVER_SUFFIX}",
+                checkpoint_minutes * 60.0,
+            )
+            if checkpoint_minutes is not None
+            else contextlib.nullcontext()
         )
+        with checkpoint:
+            summary = run_study(
+                study,
+                config,
+                profile=profile,
+                out=runs_dir / study.name,
+                workers=workers,
+                max_minutes=left,
+                cache_dir=cache_dir,
+                progress=progress,
+                # The runs follow the profile: where it drops grid values (a cell cut to keep
+                # the reproduction in its budget), their stored trials are kept and left out.
+                narrow=True,
+            )
         summaries.append((study.name, summary))
     published = None
     finished = [s.path for _, s in summaries if s.complete and not s.failed]
@@ -232,6 +255,38 @@ def reproduce(
 
 HANDOVER_SUFFIX = ".tar.xz"
 
+
+class _Checkpoints:
+    """While its ``with`` block runs, packs ``run_dir`` into ``archive`` every ``interval_s``
+    seconds from a daemon thread (:func:`pack_handover` is safe on a live run); stops, and waits
+    for a pack in progress, when the block ends, before the sitting's own pack. A failed pack is
+    reported on stderr and the run goes on: a checkpoint is insurance, not the result."""
+
+    def __init__(self, run_dir: Path, archive: Path, interval_s: float) -> None:
+        self.run_dir, self.archive, self.interval_s = run_dir, archive, interval_s
+        self.packed = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="handover-checkpoints", daemon=True)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            if not (self.run_dir / "run.json").is_file():
+                continue  # the runner has not written the run's identity yet
+            try:
+                pack_handover(self.run_dir, self.archive)
+                self.packed += 1
+            except (OSError, EOFError, tarfile.TarError, lzma.LZMAError) as error:
+                print(f"checkpoint of {self.run_dir} failed: {error}", file=sys.stderr)
+
+    def __enter__(self) -> _Checkpoints:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
 _HANDOVER_LEFT_OUT = ("run.lock", "tables", "report")
 """What a handover archive leaves out of a run directory: the sitting's lock, and the tables
 and report that the next sitting assembles again from the trials."""
@@ -239,18 +294,43 @@ and report that the next sitting assembles again from the trials."""
 
 def pack_handover(run_dir: Path | str, archive: Path | str) -> Path:
     """``run_dir`` (its identity, manifest, trials and failures) as one xz-compressed tar file at
-    ``archive``, written atomically, so that a sitting on another machine can resume it."""
-    import tarfile
+    ``archive``, written atomically, so that a sitting on another machine can resume it.
 
+    Safe on a run in progress (a checkpoint, :func:`reproduce`'s ``checkpoint_minutes``): hidden
+    entries (the runner's ``trials/.staging`` and the atomic writers' temporaries) are left out,
+    and a file that vanishes while it is packed is skipped. What it packs is then a state the
+    run could have been killed in, which the runner resumes: a trial appears in one rename, so
+    it is packed whole or not at all."""
     run_dir, archive = Path(run_dir), Path(archive)
     archive.parent.mkdir(parents=True, exist_ok=True)
-    tmp = archive.with_name(f".{archive.name}.{os.getpid()}.tmp")
-    with tarfile.open(tmp, "w:xz", preset=1) as tar:
-        for path in sorted(run_dir.iterdir()):
-            if path.name not in _HANDOVER_LEFT_OUT:
-                tar.add(path, arcname=path.name)
-    tmp.replace(archive)
+    tmp = archive.with_name(f".{archive.name}.{os.getpid()}-{threading.get_ident()}.tmp")
+    try:
+        with tarfile.open(tmp, "w:xz", preset=1) as tar:
+            for top in sorted(run_dir.iterdir()):
+                if top.name in _HANDOVER_LEFT_OUT or top.name.startswith("."):
+                    continue
+                for path in _visible_tree(top):
+                    try:
+                        tar.add(path, arcname=path.relative_to(run_dir).as_posix(), recursive=False)
+                    except FileNotFoundError:
+                        continue  # removed while packing (a failure record its rerun cleared)
+        tmp.replace(archive)
+    finally:
+        tmp.unlink(missing_ok=True)
     return archive
+
+
+def _visible_tree(top: Path) -> list[Path]:
+    """``top`` and, for a directory, everything below it that is not hidden, parents first."""
+    if not top.is_dir():
+        return [top]
+    paths = [top]
+    for root, dirs, files in os.walk(top):
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        base = Path(root)
+        paths += [base / d for d in dirs]
+        paths += [base / f for f in sorted(files) if not f.startswith(".")]
+    return paths
 
 
 def unpack_handover(archive: Path | str, run_dir: Path | str) -> bool:
@@ -258,8 +338,6 @@ def unpack_handover(archive: Path | str, run_dir: Path | str) -> bool:
     exist yet (an existing one is newer, or this machine's own); returns whether it did. The
     archive's members are extracted with tarfile's ``data`` filter (no links out of the
     directory, no absolute paths, no device files)."""
-    import tarfile
-
     archive, run_dir = Path(archive), Path(run_dir)
     if run_dir.exists() or not archive.is_file():
         return False

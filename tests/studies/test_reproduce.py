@@ -121,6 +121,8 @@ def test_publishing_refuses_an_incomplete_run(reproduced, tmp_path):
         (["--studies", "toy", "--profile", "huge"], "has no profile 'huge'"),
         (["--out", "same", "--runs-dir", "same"], "--out and --runs-dir must differ"),
         (["--workers", "0"], "--workers"),
+        (["--checkpoint-minutes", "5"], "--checkpoint-minutes needs --handover"),
+        (["--handover", "h", "--checkpoint-minutes", "0"], "--checkpoint-minutes"),
     ],
 )
 def test_bad_arguments_are_one_line_with_status_2(argv, message, capsys, tmp_path, monkeypatch):
@@ -216,3 +218,81 @@ def test_a_bad_handover_archive_is_refused_and_unpacks_nothing(tmp_path):
     # An existing run directory is never overwritten by an archive.
     (tmp_path / "run").mkdir()
     assert unpack_handover(escaping, tmp_path / "run") is False
+
+
+def _fake_run(root: Path, trials: int) -> Path:
+    """A run directory as the runner leaves it mid-sitting: finished trials, a trial being
+    staged, an atomic writer's temporary and the sitting's lock."""
+    (root / "trials" / "trial").mkdir(parents=True)
+    (root / "run.json").write_text("{}")
+    (root / "manifest.json").write_text("{}")
+    (root / "run.lock").write_text("")
+    (root / ".manifest.json.123-abcdefgh.tmp").write_text("{")
+    staging = root / "trials" / ".staging" / "trial-x"
+    staging.mkdir(parents=True)
+    (staging / "trial.json").write_text("{")
+    for i in range(trials):
+        _add_trial(root, i)
+    return root
+
+
+def _add_trial(root: Path, i: int) -> None:
+    trial = root / "trials" / "trial" / f"t{i}"
+    (trial / "tables").mkdir(parents=True)
+    (trial / "tables" / "rows.parquet").write_bytes(b"x")
+    (trial / "trial.json").write_text("{}")
+
+
+def _members(archive: Path) -> set[str]:
+    import tarfile
+
+    with tarfile.open(archive) as tar:
+        return set(tar.getnames())
+
+
+def test_a_handover_of_a_live_run_leaves_out_staged_trials_and_temporaries(tmp_path):
+    from studies.reproduce import pack_handover, unpack_handover
+
+    run = _fake_run(tmp_path / "run", trials=2)
+    archive = pack_handover(run, tmp_path / "h" / "s.tar.xz")
+    assert _members(archive) == {
+        "run.json",
+        "manifest.json",
+        "trials",
+        "trials/trial",
+        *(f"trials/trial/t{i}{leaf}" for i in (0, 1) for leaf in ("", "/tables", "/trial.json")),
+        *(f"trials/trial/t{i}/tables/rows.parquet" for i in (0, 1)),
+    }
+    assert [p.name for p in archive.parent.iterdir()] == ["s.tar.xz"]  # no temporary left
+    assert unpack_handover(archive, tmp_path / "copy")
+    assert (tmp_path / "copy" / "trials" / "trial" / "t1" / "tables" / "rows.parquet").is_file()
+
+
+def test_checkpoints_pack_a_running_study_until_its_block_ends(tmp_path):
+    import time
+
+    from studies.reproduce import _Checkpoints
+
+    run, archive = _fake_run(tmp_path / "run", trials=1), tmp_path / "h" / "s.tar.xz"
+
+    def wait_for(condition):
+        deadline = time.monotonic() + 30.0
+        while not condition():
+            assert time.monotonic() < deadline, "no checkpoint within 30 s"
+            time.sleep(0.02)
+
+    with _Checkpoints(run, archive, interval_s=0.05) as checkpoints:
+        wait_for(archive.is_file)
+        assert "trials/trial/t0/trial.json" in _members(archive)
+        _add_trial(run, 1)  # a trial finishes: a later checkpoint carries it
+        wait_for(lambda: "trials/trial/t1/trial.json" in _members(archive))
+    assert not checkpoints._thread.is_alive() and checkpoints.packed >= 2
+    packed, stamp = checkpoints.packed, archive.stat().st_mtime_ns
+    time.sleep(0.2)
+    assert checkpoints.packed == packed and archive.stat().st_mtime_ns == stamp  # stopped
+
+
+def test_checkpoints_need_a_handover_directory(tmp_path):
+    with pytest.raises(ValueError, match="needs a handover"):
+        reproduce(studies=("toy",), profile="smoke", out=tmp_path / "o", checkpoint_minutes=1)
+    assert not any(tmp_path.iterdir())
