@@ -131,12 +131,12 @@ def test_the_loss_through_linear_operators_factor_equals_gpytorchs(monkeypatch):
     model.train()
     mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
     results = []
+    monkeypatch.setattr(inference.gp, "_lapack", failing_potrf)  # GPyTorch's loss never calls it
     with policy.solver_settings():
         for loss_fn in (
             lambda: -mll(model(policy.train_inputs_z), policy.train_targets_z).sum(),
             lambda: inference.gp.negative_log_marginal_likelihood(policy),
         ):
-            monkeypatch.setattr(inference.gp, "_lapack", failing_potrf)
             model.zero_grad()
             loss = loss_fn()
             loss.backward()
