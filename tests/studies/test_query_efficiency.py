@@ -349,3 +349,34 @@ def test_the_claims_quote_the_proof_of_concept_and_the_conformal_rate(smoke):
     flags = [row.false_alarm_rate_low <= row.alpha for row in conformal.itertuples()]
     expected = "holds" if all(flags) else "partly holds" if any(flags) else "does not hold"
     assert conformal_claim.verdict == expected
+
+
+@pytest.mark.slow
+def test_a_detector_that_stops_at_one_request_is_said_so_in_the_claim(smoke):
+    import dataclasses
+
+    from studies.reports.claims import study_claims
+
+    # The detector's proof-of-concept runs as if each had stopped after its first request: no
+    # reward after two, so the claim must say why its difference is n/a and what the runs ended
+    # at.
+    runs = smoke.tables["runs"].copy()
+    mask = (
+        (runs["gate"] == "detector") & (runs["ordering"] == "poc") & (runs["protocol"] == "paper")
+    )
+    assert mask.any()
+    runs.loc[mask, ["num_requests", "requested_positions"]] = [1, "0"]
+    runs.loc[mask, "reward_after_2"] = np.nan
+    tables = {**smoke.tables, "runs": runs}
+    tables.update(STUDY.aggregate(SMOKE, tables))
+    stopped = dataclasses.replace(smoke, tables=tables)
+    poc_claim = study_claims(stopped)[0]
+    poc = tables["proof_of_concept"]
+    first = poc[(poc["gate"] == "detector") & (poc["protocol"] == "paper")].iloc[0]
+    seeds = int(first["num_seeds"])
+    assert (
+        f"{first['domain']}: first and third requested and more reward than naive after two "
+        f"requests in 0 of {seeds} seeds; detector minus naive after two requests n/a (fewer "
+        f"than two requests in {seeds} of {seeds} seeds; final reward minus naive's "
+    ) in poc_claim.measured
+    assert poc_claim.verdict == "does not hold" and poc_claim.why

@@ -347,3 +347,28 @@ def test_the_claim_quotes_the_change_rows_and_judges_by_their_intervals(smoke):
         assert claim.verdict == "does not hold" and claim.why
     else:
         assert claim.verdict == "partly holds"
+
+
+@pytest.mark.parametrize(
+    ("sides", "verdict", "names"),
+    [
+        ({"SlidingBlock": None, "Furuta": None}, "not measured", []),
+        ({"SlidingBlock": "above", "Furuta": None}, "holds", []),
+        ({"SlidingBlock": "above", "Furuta": "0"}, "partly holds", ["SlidingBlock", "Furuta"]),
+        ({"SlidingBlock": "0", "Furuta": "below"}, "does not hold", ["SlidingBlock, Furuta"]),
+    ],
+)
+def test_the_claims_why_names_where_the_gp_did_not_fall_behind(sides, verdict, names):
+    from studies.reports.sections.scaling import claim_verdict
+
+    got, why = claim_verdict(sides)
+    assert got == verdict
+    # A why only where the run contradicts the paper, and then it says where, not a conclusion
+    # fixed in advance.
+    assert bool(why) == (verdict in ("partly holds", "does not hold"))
+    for name in names:
+        assert name in why
+    if verdict == "partly holds":
+        assert why.startswith(
+            "the GP falls behind with confidence on SlidingBlock but not on Furuta"
+        )

@@ -472,6 +472,22 @@ def _detector_settings(run: RunResult, domain: str, kind: str) -> list[str]:
     return sorted(rows["setting"].unique())
 
 
+def _runs_with_fewer_than_two_requests(run: RunResult, domain: str, setting: str) -> int:
+    """How many of the detector's proof-of-concept runs (paper protocol) made under two
+    requests, so have no reward after two."""
+    runs = _table(run, "runs")
+    if runs.empty:
+        return 0
+    rows = runs[
+        (runs["domain"] == domain)
+        & (runs["gate"] == "detector")
+        & (runs["protocol"] == "paper")
+        & (runs["ordering"] == "poc")
+        & (runs["setting"] == setting)
+    ]
+    return int((rows["num_requests"] < 2).sum())
+
+
 def _overall(flags: list[bool]) -> str:
     if not flags:
         return "not measured"
@@ -501,15 +517,24 @@ def claims(run: RunResult):
         if rows.empty:
             continue
         row = rows.iloc[0]
-        paired = _paired_of(run, domain, "poc", "reward_after_2")
+        paired = _paired_of(run, domain, "poc", "reward_after_2", row["setting"])
         low = None if paired is None else _finite(paired["difference_low"])
         both = int(row["num_both"]) >= 0.8 * int(row["num_seeds"])
         flags.append(bool(both and low is not None and low > 0))
-        parts.append(
+        text = (
             f"{domain}: first and third requested and more reward than naive after two requests "
             f"in {int(row['num_both'])} of {int(row['num_seeds'])} seeds; detector minus naive "
             f"after two requests {_paired_text(paired)}"
         )
+        # A run that stops at one request has no reward after two: say so, and what it ended at.
+        short = _runs_with_fewer_than_two_requests(run, domain, row["setting"])
+        if short:
+            final = _paired_of(run, domain, "poc", "reward_final", row["setting"])
+            text += (
+                f" (fewer than two requests in {short} of {int(row['num_seeds'])} seeds; final "
+                f"reward minus naive's {_paired_text(final)})"
+            )
+        parts.append(text)
     out.append(
         Claim(
             claim="On the proof-of-concept sequence the gate requests the first and third "
@@ -521,7 +546,7 @@ def claims(run: RunResult):
             + " (paper protocol, BBB; t interval over paired seeds).",
             verdict=_overall(flags),
             why=""
-            if all(flags) and flags
+            if all(flags)
             else "the original's figure is one run per domain; over seeds, a gate that skips "
             "the second context can also skip a third that needed a request, and after two "
             "requests naive has trained on two contexts where the gate may have one",

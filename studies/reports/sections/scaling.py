@@ -9,7 +9,7 @@ are worded from the intervals, so a run in which the GP keeps up says so.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -600,6 +600,38 @@ def sections(run: RunResult) -> Sequence[Section]:
     return out
 
 
+_ORIGINAL_DIFFERENCES = (
+    "the original evaluated its GP on test inputs shifted by one slot against its training "
+    "windows (and on the sliding block let BBB, not the GP, start from expert steps) and gave "
+    "the two models different budgets; unsure gives both the same windows, data, normalisation "
+    "and tuning budget, so a gap the original's figure owes to those differences cannot show here"
+)
+
+
+def claim_verdict(sides: Mapping[str, str | None]) -> tuple[str, str]:
+    """The Fig. 2 claim's verdict and its ``why`` from each domain's interval side.
+
+    ``sides`` maps a domain to ``"above"`` (the change's interval lies above 0: the GP falls
+    behind), ``"below"``, ``"0"`` (the interval holds 0) or ``None`` (no interval). The ``why``
+    names the domains where the GP did not fall behind and the known differences from the
+    original that may explain it; it is empty where the claim holds or nothing was measured.
+    """
+    measured = {domain: side for domain, side in sides.items() if side is not None}
+    if not measured:
+        return "not measured", ""
+    behind = [domain for domain, side in measured.items() if side == "above"]
+    if len(behind) == len(measured):
+        return "holds", ""
+    others = [domain for domain in measured if domain not in behind]
+    verdict = "partly holds" if behind else "does not hold"
+    where = (
+        f"the GP falls behind with confidence on {', '.join(behind)} but not on {', '.join(others)}"
+        if behind
+        else f"the GP does not fall behind with confidence on {', '.join(others)}"
+    )
+    return verdict, f"{where}; {_ORIGINAL_DIFFERENCES}"
+
+
 def claims(run: RunResult):
     """The paper's Fig. 2 claim, judged per domain at the largest n the exact GP handles: the
     change of the GP's minus the BNN's log10 visited-state MSE from the smallest to the largest
@@ -617,15 +649,9 @@ def claims(run: RunResult):
             f"{row['bnn_family']}): {_fmt(value, low, high)} decades"
         )
         sides.append(None if low is None else "above" if low > 0 else "below" if high < 0 else "0")
-    measured = [s for s in sides if s is not None]
-    if not measured:
-        verdict = "not measured"
-    elif all(s == "above" for s in measured):
-        verdict = "holds"
-    elif any(s == "above" for s in measured):
-        verdict = "partly holds"
-    else:
-        verdict = "does not hold"
+    verdict, why = claim_verdict(
+        {row["domain"]: side for row, side in zip(rows, sides, strict=True)}
+    )
     per_k = _table(run, "gp_vs_bnn")
     cells = ""
     if not per_k.empty:
@@ -647,11 +673,6 @@ def claims(run: RunResult):
             + cells
             + ".",
             verdict=verdict,
-            why=""
-            if verdict == "holds"
-            else "the original evaluated its GP on test inputs shifted by one slot against its "
-            "training windows (and on the sliding block let BBB, not the GP, start from expert "
-            "steps), and gave the two models different budgets; with the same windows, data, "
-            "normalisation and tuning budget for both, the GP's disadvantage does not appear",
+            why=why,
         )
     ]
