@@ -380,3 +380,19 @@ def test_a_detector_that_stops_at_one_request_is_said_so_in_the_claim(smoke):
         f"than two requests in {seeds} of {seeds} seeds; final reward minus naive's "
     ) in poc_claim.measured
     assert poc_claim.verdict == "does not hold" and poc_claim.why
+
+
+def test_the_paper_comparison_counts_the_runs_that_made_two_requests():
+    import pandas as pd
+
+    from studies.reports.sections.query_efficiency import _after_two_text
+
+    assert _after_two_text(pd.Series([], dtype=float)) == "not run"
+    assert _after_two_text(pd.Series([np.nan] * 5)) == (
+        "none: fewer than two requests in all 5 runs"
+    )
+    # The mean is over the runs that made two requests, and says how many they were.
+    assert _after_two_text(pd.Series([1000.0, np.nan, 3000.0])) == (
+        "2,000 (2 of 3 runs made two requests)"
+    )
+    assert _after_two_text(pd.Series([1000.0, 3000.0])) == "2,000"

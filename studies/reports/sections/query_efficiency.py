@@ -295,6 +295,19 @@ def _far_figure(run: RunResult) -> Figure | None:
     )
 
 
+def _after_two_text(rewards: pd.Series) -> str:
+    """The mean summed reward after two requests over the runs that made two; a run that
+    stopped at one request has none, and the count says how many did."""
+    if rewards.empty:
+        return "not run"
+    made = rewards.dropna()
+    if made.empty:
+        return f"none: fewer than two requests in all {len(rewards)} runs"
+    if len(made) < len(rewards):
+        return f"{made.mean():,.0f} ({len(made)} of {len(rewards)} runs made two requests)"
+    return f"{made.mean():,.0f}"
+
+
 def _comparison_table(run: RunResult, runs: pd.DataFrame) -> pd.DataFrame:
     ours = []
     for row in PAPER_NUMBERS.itertuples(index=False):
@@ -302,12 +315,11 @@ def _comparison_table(run: RunResult, runs: pd.DataFrame) -> pd.DataFrame:
         d = runs[(runs["domain"] == domain) & (runs["protocol"] == "paper")]
         value = "not run"
         if len(d):
-            if "active" in quantity:
-                sel = d[(d["gate"] == "detector") & (d["ordering"] == "poc")]["reward_after_2"]
-                value = f"{sel.mean():,.0f}" if sel.notna().any() else "n/a"
-            elif "naive" in quantity:
-                sel = d[(d["gate"] == "naive") & (d["ordering"] == "poc")]["reward_after_2"]
-                value = f"{sel.mean():,.0f}" if sel.notna().any() else "n/a"
+            if "active" in quantity or "naive" in quantity:
+                gate = "detector" if "active" in quantity else "naive"
+                value = _after_two_text(
+                    d[(d["gate"] == gate) & (d["ordering"] == "poc")]["reward_after_2"]
+                )
             else:
                 sel = d[(d["gate"] == "detector") & (d["ordering"] != "poc")]
                 if len(sel):
