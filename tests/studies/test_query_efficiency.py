@@ -396,3 +396,62 @@ def test_the_paper_comparison_counts_the_runs_that_made_two_requests():
         "2,000 (2 of 3 runs made two requests)"
     )
     assert _after_two_text(pd.Series([1000.0, 3000.0])) == "2,000"
+
+
+def _replay_rows(cells):
+    """Replay rows of one detector poc run per seed; ``cells`` maps (c, m) to a list of
+    (requested positions, divergence position, censored) per seed."""
+    import pandas as pd
+
+    rows = []
+    for (c, m), seeds in cells.items():
+        for seed, (positions, divergence, censored) in enumerate(seeds):
+            rows.append(
+                {
+                    "domain": "HalfCheetah",
+                    "protocol": "paper",
+                    "gate": "detector",
+                    "setting": "c=7,m=200",
+                    "ordering": "poc",
+                    "seed_index": seed,
+                    "replay_c": c,
+                    "replay_m": m,
+                    "replay_t_start": 200,
+                    "replay_omega_rule": "mean",
+                    "is_own_setting": (c, m) == (7.0, 200),
+                    "censored": censored,
+                    "divergence_position": divergence,
+                    "replay_requested_positions": positions,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def test_the_replay_names_the_largest_c_that_requests_the_first_and_third():
+    import types
+
+    from studies.reports.sections.query_efficiency import _replayed_first_and_third_text
+
+    decided = ("0;2", 2, False)
+    cells = {
+        (1.2, 200): [decided] * 5,
+        # Four decided; the fifth diverged at position 1, so its second request is not exact.
+        (2.0, 200): [decided] * 4 + [("0;2", 1, False)],
+        (7.0, 200): [("0", -1, False)] * 5,
+        # Another m must not count, whatever it requests.
+        (7.0, 50): [("0;2", -1, False)] * 5,
+    }
+    run = types.SimpleNamespace(tables={"replay": _replay_rows(cells)})
+    text = _replayed_first_and_third_text(run, "HalfCheetah", "c=7,m=200")
+    assert "m = 200" in text
+    assert "is 2 (4 of 5 seeds), against this run's c = 7" in text
+    # A replay censored at its second request is not decided either: c = 2 falls to 3 of 5.
+    cells[(2.0, 200)][3] = ("0;2", 2, True)
+    run = types.SimpleNamespace(tables={"replay": _replay_rows(cells)})
+    text = _replayed_first_and_third_text(run, "HalfCheetah", "c=7,m=200")
+    assert "is 1.2 (5 of 5 seeds)" in text
+    # No c of the grid: said so, with the grid's range.
+    cells = {(c, 200): [("0;1", 1, False)] * 5 for c in (1.2, 7.0)}
+    run = types.SimpleNamespace(tables={"replay": _replay_rows(cells)})
+    text = _replayed_first_and_third_text(run, "HalfCheetah", "c=7,m=200")
+    assert "no c of the grid 1.2 to 7 requests the first and third in 80 % of seeds" in text

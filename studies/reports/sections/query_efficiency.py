@@ -500,6 +500,50 @@ def _runs_with_fewer_than_two_requests(run: RunResult, domain: str, setting: str
     return int((rows["num_requests"] < 2).sum())
 
 
+def _replayed_first_and_third_text(run: RunResult, domain: str, setting: str) -> str:
+    """Where the live detector missed the first-and-third pattern: the largest c of the offline
+    replay grid (the run's own m, t_start and Omega rule) at which it requests the first and
+    third contexts first in at least 80 % of seeds, counting only replays whose first two
+    decisions are exact (the divergence, if any, is the second request itself or later)."""
+    replay = _table(run, "replay")
+    if replay.empty:
+        return ""
+    rows = replay[
+        (replay["domain"] == domain)
+        & (replay["gate"] == "detector")
+        & (replay["protocol"] == "paper")
+        & (replay["ordering"] == "poc")
+        & (replay["setting"] == setting)
+    ]
+    own = rows[rows["is_own_setting"]]
+    if own.empty:
+        return ""
+    own = own.iloc[0]
+    rows = rows[
+        (rows["replay_m"] == own["replay_m"])
+        & (rows["replay_t_start"] == own["replay_t_start"])
+        & (rows["replay_omega_rule"] == own["replay_omega_rule"])
+    ]
+    divergence = rows["divergence_position"]
+    decided = (divergence == -1) | (divergence > 2) | ((divergence == 2) & ~rows["censored"])
+    pattern = rows["replay_requested_positions"].map(lambda text: text.split(";")[:2] == ["0", "2"])
+    counts = (pattern & decided).groupby(rows["replay_c"]).sum()
+    seeds = rows.groupby("replay_c")["seed_index"].nunique()
+    enough = counts[counts >= 0.8 * seeds]
+    where = f"m = {int(own['replay_m'])}, from the run's recorded sigma_t"
+    if enough.empty:
+        return (
+            f"; replayed offline ({where}), no c of the grid {min(seeds.index):g} to "
+            f"{max(seeds.index):g} requests the first and third in 80 % of seeds"
+        )
+    best = float(enough.index.max())
+    return (
+        f"; replayed offline ({where}), the largest c of the grid that requests the first and "
+        f"third in 80 % of seeds is {best:g} ({int(counts[best])} of {int(seeds[best])} seeds), "
+        f"against this run's c = {own['replay_c']:g}"
+    )
+
+
 def _overall(flags: list[bool]) -> str:
     if not flags:
         return "not measured"
@@ -546,6 +590,8 @@ def claims(run: RunResult):
                 f" (fewer than two requests in {short} of {int(row['num_seeds'])} seeds; final "
                 f"reward minus naive's {_paired_text(final)})"
             )
+        if int(row["num_first_and_third"]) < 0.8 * int(row["num_seeds"]):
+            text += _replayed_first_and_third_text(run, domain, row["setting"])
         parts.append(text)
     out.append(
         Claim(
