@@ -8,7 +8,8 @@ left of it, no trial starts after it, and the trials in flight finish; rerunning
 resumes every run where it stopped (finished trials are never redone). Every run that is complete
 is published under ``OUT`` (by default ``reports/paper/``, committed), so a reproduction that
 takes several sittings shows its finished studies while the others still run; the README lists
-those as not measured yet:
+those as not measured yet, with how far each has come (refreshed after every sitting once a study
+is published, also one that finishes nothing):
 
     OUT/<study>/run.json, manifest.json   the run's identity and provenance (machine, commit,
                                           per-trial wall and CPU times)
@@ -78,7 +79,8 @@ class ReproductionSummary:
     Attributes:
         runs: each study's sitting, in order (studies the time limit left unstarted are absent).
         not_started: studies the time limit left unstarted.
-        published: the README written under ``OUT`` (``None`` until a run is complete).
+        published: the README written under ``OUT`` (``None`` while no run is complete and
+            none was published by an earlier sitting).
         wall_time_s: this sitting's wall time.
         first_pass: the runs had fewer seeds than the profile's (``num_seeds``).
     """
@@ -221,19 +223,28 @@ def reproduce(
         summaries.append((study.name, summary))
     published = None
     finished = [s.path for _, s in summaries if s.complete and not s.failed]
-    if finished and not first_pass:
+    # A sitting that finishes nothing still refreshes a published reproduction's README, so
+    # that it says how far the studies still running have come.
+    if (finished or _published_studies(out)) and not first_pass:
         pending = [
             (name, summary.line()) for name, summary in summaries if summary.path not in finished
         ]
-        pending += [(name, "not started (time limit)") for name in not_started]
+        pending += [
+            (
+                name,
+                _run_status(runs_dir / name)
+                if (runs_dir / name / "manifest.json").is_file()
+                else "not started (time limit)",
+            )
+            for name in not_started
+            if not _published_and_complete(name, out, runs_dir)
+        ]
         # The reproduction's other studies, run in other sittings (or not yet at all).
         for name in REPRODUCTION_STUDIES:
             manifest = runs_dir / name / "manifest.json"
             if name in studies or not manifest.is_file():
                 continue
-            if (Path(out) / name / "run.json").is_file() and json.loads(manifest.read_text()).get(
-                "complete"
-            ):
+            if _published_and_complete(name, out, runs_dir):
                 continue  # published by an earlier sitting: publish keeps it
             pending.append((name, _run_status(runs_dir / name)))
         published = publish(finished, out, pending=pending)
@@ -352,6 +363,23 @@ def unpack_handover(archive: Path | str, run_dir: Path | str) -> bool:
         raise RunError(f"handover archive {archive} cannot be unpacked: {error}") from None
     staging.rename(run_dir)
     return True
+
+
+def _published_studies(out: Path | str) -> list[str]:
+    """The studies published under ``out`` (by this sitting or an earlier one)."""
+    out = Path(out)
+    if not out.is_dir():
+        return []
+    return sorted(p.name for p in out.iterdir() if p.is_dir() and (p / "run.json").is_file())
+
+
+def _published_and_complete(name: str, out: Path | str, runs_dir: Path) -> bool:
+    """``name`` is published and its run directory, if this machine has one, is complete: a
+    time limit that left it unstarted does not make it pending (which would remove its copy)."""
+    if name not in _published_studies(out):
+        return False
+    manifest = runs_dir / name / "manifest.json"
+    return not manifest.is_file() or bool(json.loads(manifest.read_text()).get("complete"))
 
 
 def _run_status(run_dir: Path) -> str:

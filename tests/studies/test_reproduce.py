@@ -106,6 +106,49 @@ def test_a_finished_study_is_published_while_others_are_pending(reproduced, tmp_
     assert "Not finished yet" not in readme.read_text()
 
 
+def test_a_sitting_that_finishes_nothing_refreshes_the_pending_statuses(reproduced, tmp_path):
+    import json
+    import shutil
+
+    root, _ = reproduced
+    out = tmp_path / "paper"
+    shutil.copytree(root / "paper", out)
+    # Another study of the reproduction is under way on this machine; toy, published earlier,
+    # has no run directory here (a fresh machine) and the time limit leaves it unstarted.
+    (tmp_path / "runs" / "scaling").mkdir(parents=True)
+    manifest = {"trials": {"done": 3, "total": 10}, "complete": False, "config": {"num_seeds": 5}}
+    (tmp_path / "runs" / "scaling" / "manifest.json").write_text(json.dumps(manifest))
+    summary = reproduce(
+        studies=("toy",),
+        profile="smoke",
+        out=out,
+        runs_dir=tmp_path / "runs",
+        workers=1,
+        max_minutes=1e-9,
+        cache_dir=tmp_path / "cache",
+        progress=False,
+    )
+    assert summary.not_started == ("toy",) and summary.published == out / "README.md"
+    text = summary.published.read_text()
+    assert "- `scaling`: 3/10 trials done, not complete (5 seeds" in text
+    # The unstarted study is published and complete, so not pending: its copy stays.
+    assert "## toy" in text and "- `toy`" not in text
+    assert load_run(out / "toy").complete
+    # A study the time limit left unstarted with a run under way says how far that run is.
+    summary = reproduce(
+        studies=("scaling",),
+        profile="smoke",
+        out=out,
+        runs_dir=tmp_path / "runs",
+        workers=1,
+        max_minutes=1e-9,
+        cache_dir=tmp_path / "cache",
+        progress=False,
+    )
+    assert summary.not_started == ("scaling",)
+    assert "- `scaling`: 3/10 trials done, not complete" in summary.published.read_text()
+
+
 def test_publishing_refuses_an_incomplete_run(reproduced, tmp_path):
     root, _ = reproduced
     with pytest.raises(RunError, match="not a run directory"):
