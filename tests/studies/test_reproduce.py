@@ -118,8 +118,7 @@ def test_a_sitting_that_finishes_nothing_refreshes_the_pending_statuses(reproduc
     (tmp_path / "runs" / "scaling").mkdir(parents=True)
     manifest = {"trials": {"done": 3, "total": 10}, "complete": False, "config": {"num_seeds": 5}}
     (tmp_path / "runs" / "scaling" / "manifest.json").write_text(json.dumps(manifest))
-    summary = reproduce(
-        studies=("toy",),
+    kwargs = dict(
         profile="smoke",
         out=out,
         runs_dir=tmp_path / "runs",
@@ -128,6 +127,7 @@ def test_a_sitting_that_finishes_nothing_refreshes_the_pending_statuses(reproduc
         cache_dir=tmp_path / "cache",
         progress=False,
     )
+    summary = reproduce(studies=("toy",), **kwargs)
     assert summary.not_started == ("toy",) and summary.published == out / "README.md"
     text = summary.published.read_text()
     assert "- `scaling`: 3/10 trials done, not complete (5 seeds" in text
@@ -135,16 +135,7 @@ def test_a_sitting_that_finishes_nothing_refreshes_the_pending_statuses(reproduc
     assert "## toy" in text and "- `toy`" not in text
     assert load_run(out / "toy").complete
     # A study the time limit left unstarted with a run under way says how far that run is.
-    summary = reproduce(
-        studies=("scaling",),
-        profile="smoke",
-        out=out,
-        runs_dir=tmp_path / "runs",
-        workers=1,
-        max_minutes=1e-9,
-        cache_dir=tmp_path / "cache",
-        progress=False,
-    )
+    summary = reproduce(studies=("scaling",), **kwargs)
     assert summary.not_started == ("scaling",)
     assert "- `scaling`: 3/10 trials done, not complete" in summary.published.read_text()
 
