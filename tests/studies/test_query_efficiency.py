@@ -454,4 +454,6 @@ def test_the_replay_names_the_largest_c_that_requests_the_first_and_third():
     cells = {(c, 200): [("0;1", 1, False)] * 5 for c in (1.2, 7.0)}
     run = types.SimpleNamespace(tables={"replay": _replay_rows(cells)})
     text = _replayed_first_and_third_text(run, "HalfCheetah", "c=7,m=200")
-    assert "no c of the grid 1.2 to 7 requests the first and third in 80 % of seeds" in text
+    assert (
+        "no c of the grid 1.2 to 7 requests the first and third in at least 80 % of seeds" in text
+    )

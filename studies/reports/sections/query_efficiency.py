@@ -534,13 +534,13 @@ def _replayed_first_and_third_text(run: RunResult, domain: str, setting: str) ->
     if enough.empty:
         return (
             f"; replayed offline ({where}), no c of the grid {min(seeds.index):g} to "
-            f"{max(seeds.index):g} requests the first and third in 80 % of seeds"
+            f"{max(seeds.index):g} requests the first and third in at least 80 % of seeds"
         )
     best = float(enough.index.max())
     return (
         f"; replayed offline ({where}), the largest c of the grid that requests the first and "
-        f"third in 80 % of seeds is {best:g} ({int(counts[best])} of {int(seeds[best])} seeds), "
-        f"against this run's c = {own['replay_c']:g}"
+        f"third in at least 80 % of seeds is {best:g} ({int(counts[best])} of "
+        f"{int(seeds[best])} seeds), against this run's c = {own['replay_c']:g}"
     )
 
 
