@@ -234,6 +234,12 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
             first = study.stages[0].name
             first_done, first_total = len(stages.get(first, [])), len(full[first])
             scale = first_total / first_done if first_done else 0.0
+            if not by_cell:
+                # Nothing of it ran yet, so neither its trials nor their cost are known: a row
+                # of its own marks the projection as a lower bound instead of leaving it out.
+                entry = row((stage.name,))
+                entry["cells_unmeasured"] += 1
+                entry["waits_for"] = list(stage.reads)
             for cell, cell_records in by_cell.items():
                 entry = row(_group_of_cell(stage.name, cell))
                 entry["trials_total"] += round(len(cell_records) * scale)
@@ -481,6 +487,13 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     wall = total_projected / args.workers
     unmeasured = sum(r["projected_from"] == "nothing measured" for s in studies for r in s["rows"])
     bound = f"; a lower bound: {unmeasured} groups not measured at all" if unmeasured else ""
+    for study in studies:
+        for entry in study["rows"]:
+            if entry.get("waits_for"):
+                print(
+                    f"{study['study']}: stage {entry['group'][0]} not projected: its trials are "
+                    f"known only once {', '.join(entry['waits_for'])} is complete, and none ran"
+                )
     print(
         f"\nprojected: {total_projected / 3600:.2f} CPU h, {wall / 3600:.2f} h of wall time on "
         f"{args.workers} workers (* : cells not yet measured borrow their group's mean{bound})"

@@ -278,3 +278,26 @@ def test_the_command_profiles_a_published_study_without_a_run_here(first_pass, t
     data = json.loads(out.read_text())
     assert [s["study"] for s in data["studies"]] == ["uncertainty_reward", "toy"]
     assert "| uncertainty_reward | estimate |" in capsys.readouterr().out
+
+
+def test_a_later_stage_with_no_trial_yet_marks_the_projection_a_lower_bound(
+    first_pass, tmp_path, capsys
+):
+    import shutil
+
+    # The matched stage's keys come from the estimates' tables: with none of its trials run,
+    # the profile cannot count them, and must say so rather than leave the stage out.
+    runs = tmp_path / "runs"
+    shutil.copytree(first_pass / "runs" / "toy", runs / "toy")
+    shutil.rmtree(runs / "toy" / "trials" / "matched")
+    profile = profile_study(runs / "toy", "toy", "smoke")
+    rows = {tuple(r["group"]): r for r in profile["rows"]}
+    waiting = rows[("matched",)]
+    assert waiting["trials_total"] == 0 and waiting["cpu_s_projected"] == 0
+    assert waiting["projected_from"] == "nothing measured" and waiting["waits_for"] == ["estimate"]
+    out = tmp_path / "profile.json"
+    args = ["--runs-dir", str(runs), "--profile", "smoke", "--out", str(out)]
+    assert main([*args, "--published-dir", str(tmp_path / "nothing published")]) == 0
+    printed = capsys.readouterr().out
+    assert "toy: stage matched not projected: its trials are known only once estimate" in printed
+    assert json.loads(out.read_text())["groups_not_measured"] >= 1
