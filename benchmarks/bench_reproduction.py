@@ -234,9 +234,10 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
             first = study.stages[0].name
             first_done, first_total = len(stages.get(first, [])), len(full[first])
             scale = first_total / first_done if first_done else 0.0
-            if not by_cell:
+            if not by_cell and not manifest.get("complete"):
                 # Nothing of it ran yet, so neither its trials nor their cost are known: a row
-                # of its own marks the projection as a lower bound instead of leaving it out.
+                # of its own marks the projection as a lower bound instead of leaving it out (a
+                # complete run without any has none to run).
                 entry = row((stage.name,))
                 entry["cells_unmeasured"] += 1
                 entry["waits_for"] = list(stage.reads)

@@ -290,6 +290,12 @@ def test_a_later_stage_with_no_trial_yet_marks_the_projection_a_lower_bound(
     runs = tmp_path / "runs"
     shutil.copytree(first_pass / "runs" / "toy", runs / "toy")
     shutil.rmtree(runs / "toy" / "trials" / "matched")
+    # A complete run without any has none to run: only an unfinished one is waiting.
+    complete = profile_study(runs / "toy", "toy", "smoke")
+    assert ("matched",) not in {tuple(r["group"]) for r in complete["rows"]}
+    manifest = json.loads((runs / "toy" / "manifest.json").read_text())
+    manifest["complete"] = False
+    (runs / "toy" / "manifest.json").write_text(json.dumps(manifest))
     profile = profile_study(runs / "toy", "toy", "smoke")
     rows = {tuple(r["group"]): r for r in profile["rows"]}
     waiting = rows[("matched",)]
