@@ -141,6 +141,24 @@ def _cell_mean(records: list[dict[str, Any]], cached: Any) -> tuple[float, int]:
     return sum(r.get("cpu_time_s") or 0.0 for r in used) / len(used), len(records) - len(cold)
 
 
+def _upstream_tables(
+    run_dir: Path, stages: dict[str, list[dict[str, Any]]], stage: Any
+) -> dict[str, Any]:
+    """The tables of ``stage``'s upstream trials, concatenated (what the runner passes its
+    ``keys``)."""
+    import pandas as pd
+
+    from studies.store import RunStore
+
+    store = RunStore(run_dir)
+    collected: dict[str, list[Any]] = defaultdict(list)
+    for name in stage.reads:
+        for record in stages.get(name, []):
+            for table, frame in store.read_trial_tables(record["tid"]).items():
+                collected[table].append(frame)
+    return {table: pd.concat(frames, ignore_index=True) for table, frames in collected.items()}
+
+
 def _full_keys(study: Any, config: Any) -> dict[str, list[dict]]:
     """The full config's trial keys by stage; empty for a stage whose keys need its upstream's
     tables (it is projected from the trials found so far)."""
@@ -228,11 +246,15 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
             entry["cpu_s_done"] += sum(r.get("cpu_time_s") or 0.0 for r in cell_records)
             entry["wall_s_done"] += sum(r["wall_time_s"] for r in cell_records)
         keys = full[stage.name]
+        first = study.stages[0].name
+        first_done, first_total = len(stages.get(first, [])), len(full[first])
+        if not keys and stage.reads and first_total and first_done == first_total:
+            # The upstream is complete: its trials' tables give this stage's keys, as the
+            # runner derives them.
+            keys = [dict(k) for k in stage.keys(config, _upstream_tables(run_dir, stages, stage))]
         if not keys:
             # Keys known only from the upstream's tables: scale what ran by the first stage's
             # progress (the upstream's trials done over its total).
-            first = study.stages[0].name
-            first_done, first_total = len(stages.get(first, [])), len(full[first])
             scale = first_total / first_done if first_done else 0.0
             if not by_cell and not manifest.get("complete"):
                 # Nothing of it ran yet, so neither its trials nor their cost are known: a row

@@ -307,3 +307,32 @@ def test_a_later_stage_with_no_trial_yet_marks_the_projection_a_lower_bound(
     printed = capsys.readouterr().out
     assert "toy: stage matched not projected: its trials are known only once estimate" in printed
     assert json.loads(out.read_text())["groups_not_measured"] >= 1
+
+
+def test_a_later_stage_whose_upstream_is_complete_counts_every_key(tmp_path):
+    import shutil
+
+    # With the upstream complete, the later stage's keys are known (the runner derives them
+    # from the upstream's tables): a trial of it not run yet is pending, not left out.
+    summary = reproduce(
+        studies=("toy",),
+        profile="smoke",
+        out=tmp_path / "paper",
+        runs_dir=tmp_path / "runs",
+        workers=1,
+        cache_dir=tmp_path / "cache",
+        progress=False,
+    )
+    assert summary.complete
+    run_dir = tmp_path / "runs" / "toy"
+    matched = sorted((run_dir / "trials" / "matched").iterdir())
+    assert len(matched) >= 2
+    shutil.rmtree(matched[0])
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    manifest["complete"] = False
+    (run_dir / "manifest.json").write_text(json.dumps(manifest))
+    rows = [r for r in profile_study(run_dir, "toy", "smoke")["rows"] if r["group"][0] == "matched"]
+    assert sum(r["trials_total"] for r in rows) == len(matched)
+    assert sum(r["trials_done"] for r in rows) == len(matched) - 1
+    # The missing trial is projected (from its cell's group), so the projection exceeds what ran.
+    assert sum(r["cpu_s_projected"] for r in rows) > sum(r["cpu_s_done"] for r in rows)
