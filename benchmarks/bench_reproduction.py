@@ -212,11 +212,25 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
         record = json.loads(trial_json.read_text())
         done[record["tid"]] = record
     full = _full_keys(study, config)
-    in_grid = _grid_predicate(study, full)
-    stages: dict[str, list[dict[str, Any]]] = defaultdict(list)
-    for record in done.values():
-        if in_grid(record):
-            stages[record["stage"]].append(record)
+
+    def by_stage() -> dict[str, list[dict[str, Any]]]:
+        in_grid = _grid_predicate(study, full)
+        out: dict[str, list[dict[str, Any]]] = defaultdict(list)
+        for record in done.values():
+            if in_grid(record):
+                out[record["stage"]].append(record)
+        return out
+
+    stages = by_stage()
+    first = study.stages[0].name
+    if full[first] and len(stages.get(first, [])) == len(full[first]):
+        # The upstream is complete: its trials' tables give the later stages' keys, as the
+        # runner derives them, and the grid is matched on those.
+        for stage in study.stages:
+            if stage.reads and not full[stage.name]:
+                upstream = _upstream_tables(run_dir, stages, stage)
+                full[stage.name] = [dict(k) for k in stage.keys(config, upstream)]
+        stages = by_stage()
     cached = _cached_trials(run_dir, study_name)
     rows: dict[tuple[str, ...], dict[str, Any]] = {}
 
@@ -246,12 +260,7 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
             entry["cpu_s_done"] += sum(r.get("cpu_time_s") or 0.0 for r in cell_records)
             entry["wall_s_done"] += sum(r["wall_time_s"] for r in cell_records)
         keys = full[stage.name]
-        first = study.stages[0].name
         first_done, first_total = len(stages.get(first, [])), len(full[first])
-        if not keys and stage.reads and first_total and first_done == first_total:
-            # The upstream is complete: its trials' tables give this stage's keys, as the
-            # runner derives them.
-            keys = [dict(k) for k in stage.keys(config, _upstream_tables(run_dir, stages, stage))]
         if not keys:
             # Keys known only from the upstream's tables: scale what ran by the first stage's
             # progress (the upstream's trials done over its total).
