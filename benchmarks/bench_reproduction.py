@@ -161,7 +161,8 @@ def _upstream_tables(
 
 def _full_keys(study: Any, config: Any) -> dict[str, list[dict]]:
     """The full config's trial keys by stage; empty for a stage whose keys need its upstream's
-    tables (it is projected from the trials found so far)."""
+    tables (:func:`profile_study` derives them once the upstream is complete, and until then
+    projects the stage from the trials found so far)."""
     return {
         stage.name: [] if stage.reads else [dict(k) for k in stage.keys(config, {})]
         for stage in study.stages
@@ -231,6 +232,7 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
                 upstream = _upstream_tables(run_dir, stages, stage)
                 full[stage.name] = [dict(k) for k in stage.keys(config, upstream)]
         stages = by_stage()
+    first_done, first_total = len(stages.get(first, [])), len(full[first])
     cached = _cached_trials(run_dir, study_name)
     rows: dict[tuple[str, ...], dict[str, Any]] = {}
 
@@ -260,7 +262,6 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
             entry["cpu_s_done"] += sum(r.get("cpu_time_s") or 0.0 for r in cell_records)
             entry["wall_s_done"] += sum(r["wall_time_s"] for r in cell_records)
         keys = full[stage.name]
-        first_done, first_total = len(stages.get(first, [])), len(full[first])
         if not keys:
             # Keys known only from the upstream's tables: scale what ran by the first stage's
             # progress (the upstream's trials done over its total).
