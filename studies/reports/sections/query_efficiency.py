@@ -484,20 +484,24 @@ def _detector_settings(run: RunResult, domain: str, kind: str) -> list[str]:
     return sorted(rows["setting"].unique())
 
 
+def _detector_poc_rows(frame: pd.DataFrame, domain: str, setting: str) -> pd.DataFrame:
+    """``frame``'s rows of the detector's proof-of-concept runs (paper protocol) at ``setting``."""
+    if frame.empty:
+        return frame
+    return frame[
+        (frame["domain"] == domain)
+        & (frame["gate"] == "detector")
+        & (frame["protocol"] == "paper")
+        & (frame["ordering"] == "poc")
+        & (frame["setting"] == setting)
+    ]
+
+
 def _runs_with_fewer_than_two_requests(run: RunResult, domain: str, setting: str) -> int:
     """How many of the detector's proof-of-concept runs (paper protocol) made under two
     requests, so have no reward after two."""
-    runs = _table(run, "runs")
-    if runs.empty:
-        return 0
-    rows = runs[
-        (runs["domain"] == domain)
-        & (runs["gate"] == "detector")
-        & (runs["protocol"] == "paper")
-        & (runs["ordering"] == "poc")
-        & (runs["setting"] == setting)
-    ]
-    return int((rows["num_requests"] < 2).sum())
+    rows = _detector_poc_rows(_table(run, "runs"), domain, setting)
+    return int((rows["num_requests"] < 2).sum()) if len(rows) else 0
 
 
 def _replayed_first_and_third_text(run: RunResult, domain: str, setting: str) -> str:
@@ -505,16 +509,9 @@ def _replayed_first_and_third_text(run: RunResult, domain: str, setting: str) ->
     replay grid (the run's own m, t_start and Omega rule) at which it requests the first and
     third contexts first in at least 80 % of seeds, counting only replays whose first two
     decisions are exact (the divergence, if any, is the second request itself or later)."""
-    replay = _table(run, "replay")
-    if replay.empty:
+    rows = _detector_poc_rows(_table(run, "replay"), domain, setting)
+    if rows.empty:
         return ""
-    rows = replay[
-        (replay["domain"] == domain)
-        & (replay["gate"] == "detector")
-        & (replay["protocol"] == "paper")
-        & (replay["ordering"] == "poc")
-        & (replay["setting"] == setting)
-    ]
     own = rows[rows["is_own_setting"]]
     if own.empty:
         return ""
