@@ -29,6 +29,13 @@ def first_pass(tmp_path_factory):
     return root
 
 
+def _mark_incomplete(run_dir):
+    """Edit ``run_dir``'s manifest as an unfinished sitting leaves it."""
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    manifest["complete"] = False
+    (run_dir / "manifest.json").write_text(json.dumps(manifest))
+
+
 def test_a_first_pass_projects_the_full_profile_cell_by_cell(first_pass):
     profile = profile_study(first_pass / "runs" / "toy", "toy", "smoke")
     assert profile["study"] == "toy" and profile["complete"]
@@ -293,9 +300,7 @@ def test_a_later_stage_with_no_trial_yet_marks_the_projection_a_lower_bound(
     # A complete run without any has none to run: only an unfinished one is waiting.
     complete = profile_study(runs / "toy", "toy", "smoke")
     assert ("matched",) not in {tuple(r["group"]) for r in complete["rows"]}
-    manifest = json.loads((runs / "toy" / "manifest.json").read_text())
-    manifest["complete"] = False
-    (runs / "toy" / "manifest.json").write_text(json.dumps(manifest))
+    _mark_incomplete(runs / "toy")
     profile = profile_study(runs / "toy", "toy", "smoke")
     rows = {tuple(r["group"]): r for r in profile["rows"]}
     waiting = rows[("matched",)]
@@ -328,9 +333,7 @@ def test_a_later_stage_whose_upstream_is_complete_counts_every_key(tmp_path):
     matched = sorted((run_dir / "trials" / "matched").iterdir())
     assert len(matched) >= 2
     shutil.rmtree(matched[0])
-    manifest = json.loads((run_dir / "manifest.json").read_text())
-    manifest["complete"] = False
-    (run_dir / "manifest.json").write_text(json.dumps(manifest))
+    _mark_incomplete(run_dir)
     rows = [r for r in profile_study(run_dir, "toy", "smoke")["rows"] if r["group"][0] == "matched"]
     assert sum(r["trials_total"] for r in rows) == len(matched)
     assert sum(r["trials_done"] for r in rows) == len(matched) - 1
