@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from lfd.seeds import derive_seed
+from studies.scaling.schemas import GP_VS_BNN, SLOPES
 from studies.statistics import cluster_bootstrap
 
 __all__ = ["COST_MEASURES", "EVALUATIONS", "fixed_effects_slope", "gp_vs_bnn_table", "slopes_table"]
@@ -101,7 +102,8 @@ def slopes_table(
                         "confidence_level": confidence_level,
                     }
                 )
-    return pd.DataFrame(rows)
+    # A grid with one n and one k has no slope: an empty table, still with its columns.
+    return pd.DataFrame(rows, columns=list(SLOPES.column_names))
 
 
 def _weighted_means(columns: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -204,4 +206,4 @@ def gp_vs_bnn_table(
                     row[f"{name}_low"] = float(result.low[k])
                     row[f"{name}_high"] = float(result.high[k])
                 rows.append(row)
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=list(GP_VS_BNN.column_names))

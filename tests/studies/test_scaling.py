@@ -256,6 +256,43 @@ def test_the_slopes_and_the_claim_are_those_of_tables_built_by_hand():
     assert change["num_seeds"] == 4 and change["num_contexts"] == 2
 
 
+def test_a_grid_with_no_slope_and_no_pair_gives_empty_aggregates_that_keep_their_schema():
+    # One n and one k: no slope to fit; BBB alone: no GP to pair it with. A run narrowed to
+    # such a grid must still finish (its tables validate), not stop on a frame without columns.
+    cost = pd.DataFrame(
+        [
+            {
+                "domain": "Swimmer",
+                "family": "bbb",
+                "model": "bbb",
+                "seed_index": seed,
+                "num_windows": 200,
+                "window": 5,
+                "input_dim": 50,
+                "fit_time_s": 1.0 + seed,
+                "latency_single_ms": 0.1,
+                "latency_batch_ms": 0.2,
+            }
+            for seed in range(3)
+        ]
+    )
+    accuracy = cost.assign(context_id="a", visited_mse=0.1, heldout_mse=0.2)
+    slopes = slopes_table(cost, num_resamples=20, confidence_level=0.9, seed=0)
+    claim = gp_vs_bnn_table(
+        accuracy,
+        gp_family="exact_gp",
+        bnn_family="bbb",
+        num_resamples=20,
+        confidence_level=0.9,
+        seed=0,
+    )
+    for name, frame in (("slopes", slopes), ("gp_vs_bnn", claim)):
+        assert frame.empty
+        assert list(STUDY.schema(name).validate(frame).columns) == list(
+            STUDY.schema(name).column_names
+        )
+
+
 # -- the config ---------------------------------------------------------------------------------
 
 
