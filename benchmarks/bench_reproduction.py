@@ -11,8 +11,9 @@ the full config. The mean is over the trials that fitted: a trial whose fit the 
 marks as a cache hit (``trials_cached``) is left out where its cell has others. A cell with no
 finished trial yet borrows its group's mean (marked ``projected_from``), so run a first pass
 (``python -m studies reproduce --num-seeds 2``) before trusting the projection. The runner's own
-time (storing trials, tables, the manifest, reports) is each run's sittings' wall time times its
-workers, less its trials' wall time. A run still in its first sitting (no manifest yet) is
+time (storing trials, tables, the manifest, reports) is each sitting's wall time times that
+sitting's workers, summed over the run's sittings, less its trials' wall time (an idle worker at
+a sitting's end counts in it). A run still in its first sitting (no manifest yet) is
 profiled from its finished trials, their fit times from the trials' own tables, without the
 runner's time (``runner_overhead_s`` null).
 
@@ -195,6 +196,19 @@ def _grid_predicate(study: Any, full: dict[str, list[dict]]) -> Any:
     return in_grid
 
 
+def _worker_seconds(manifest: dict[str, Any]) -> float:
+    """The worker seconds a run's sittings held: each sitting's wall time times its own workers
+    (a run resumed with ``--workers 2`` after sittings on one worker held one core in those);
+    sittings without both times are left out, as in :func:`studies.store.sittings_wall_s`."""
+    from studies.store import sittings_wall_s
+
+    fallback = int(manifest.get("workers") or 1)
+    return sum(
+        sittings_wall_s({"sittings": [sitting]}) * int(sitting.get("workers") or fallback)
+        for sitting in manifest.get("sittings", [])
+    )
+
+
 def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any]:
     """The profile of one study's run (see the module docstring)."""
     from studies.config import resolve_config
@@ -323,7 +337,9 @@ def profile_study(run_dir: Path, study_name: str, profile: str) -> dict[str, Any
         "workers": workers,
         "sittings_wall_s": sittings,
         "has_manifest": bool(manifest),
-        "runner_overhead_s": max(sittings * workers - trial_wall, 0.0) if manifest else None,
+        "runner_overhead_s": (
+            max(_worker_seconds(manifest) - trial_wall, 0.0) if manifest else None
+        ),
         "rows": sorted(rows.values(), key=lambda r: r["group"]),
     }
 
@@ -388,7 +404,7 @@ def profile_published(study_dir: Path, study_name: str) -> dict[str, Any]:
         "workers": workers,
         "sittings_wall_s": sittings,
         "has_manifest": True,
-        "runner_overhead_s": max(sittings * workers - trial_wall, 0.0),
+        "runner_overhead_s": max(_worker_seconds(manifest) - trial_wall, 0.0),
         "rows": sorted(rows.values(), key=lambda r: r["group"]),
     }
 

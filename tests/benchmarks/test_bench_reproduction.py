@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from benchmarks.bench_reproduction import main, profile_study
+from benchmarks.bench_reproduction import _worker_seconds, main, profile_study
 from studies.reproduce import reproduce
 
 
@@ -339,3 +339,24 @@ def test_a_later_stage_whose_upstream_is_complete_counts_every_key(tmp_path):
     assert sum(r["trials_done"] for r in rows) == len(matched) - 1
     # The missing trial is projected (from its cell's group), so the projection exceeds what ran.
     assert sum(r["cpu_s_projected"] for r in rows) > sum(r["cpu_s_done"] for r in rows)
+
+
+def test_the_runners_time_counts_each_sitting_at_its_own_workers():
+    sittings = [
+        # One worker for an hour, then two for half an hour, then one without an end.
+        {
+            "started": "2026-12-22T09:00:00+00:00",
+            "finished": "2026-12-22T10:00:00+00:00",
+            "workers": 1,
+        },
+        {
+            "started": "2026-12-22T11:00:00+00:00",
+            "finished": "2026-12-22T11:30:00+00:00",
+            "workers": 2,
+        },
+        {"started": "2026-12-22T12:00:00+00:00", "workers": 1},
+    ]
+    assert _worker_seconds({"workers": 2, "sittings": sittings}) == pytest.approx(7200.0)
+    # A sitting that does not say takes the run's workers.
+    bare = [{k: v for k, v in s.items() if k != "workers"} for s in sittings[:2]]
+    assert _worker_seconds({"workers": 2, "sittings": bare}) == pytest.approx(10800.0)
