@@ -293,6 +293,17 @@ def test_a_grid_with_no_slope_and_no_pair_gives_empty_aggregates_that_keep_their
         )
 
 
+def test_the_cost_prose_says_whose_machines_timed_a_run_of_several_sittings():
+    from types import SimpleNamespace
+
+    from studies.reports.sections.scaling import _timing_provenance
+
+    one = _timing_provenance(SimpleNamespace(manifest={"sittings": [{}]}))
+    assert one == "Timings are of the machine in the manifest, under whatever else it ran."
+    several = _timing_provenance(SimpleNamespace(manifest={"sittings": [{}, {}, {}]}))
+    assert "this run's 3 sittings" in several and "compare the machines as well" in several
+
+
 # -- the config ---------------------------------------------------------------------------------
 
 

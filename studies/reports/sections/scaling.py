@@ -249,10 +249,27 @@ def _cost_prose(run: RunResult) -> list[str]:
         "the kernel's high-water mark reset just before it), so it counts torch's allocations, "
         "which tracemalloc cannot see. Latencies are the median controller call with "
         f"S = {int(cost['num_samples'].iloc[0])} frozen draws, for one observation and for "
-        f"{int(cost['latency_batch_size'].iloc[0])}; torch used {threads} thread(s). Timings "
-        "are of the machine in the manifest, under whatever else it ran."
+        f"{int(cost['latency_batch_size'].iloc[0])}; torch used {threads} thread(s). "
+        + _timing_provenance(run)
     )
     return lines
+
+
+def _timing_provenance(run: RunResult) -> str:
+    """Whose machine the timings are: one sitting's, or several (the manifest names only the
+    last machine, each trial record its sitting's commit)."""
+    sittings = len(run.manifest.get("sittings", []))
+    if sittings <= 1:
+        return "Timings are of the machine in the manifest, under whatever else it ran."
+    # The published reproduction's sittings ran on machines of one description and unequal
+    # speed: python -m benchmarks.bench_machine_speed (benchmarks/README.md, "The machines").
+    return (
+        f"Timings are of the machines of this run's {sittings} sittings, under whatever else "
+        "they ran (the manifest names the last machine; each trial record names its sitting's "
+        "commit). Machines of one description can differ several-fold in speed, so costs of "
+        "cells run in different sittings compare the machines as well "
+        "(python -m benchmarks.bench_machine_speed measures it for a published run)."
+    )
 
 
 def _slope_statistics(run: RunResult) -> list[Statistic]:
