@@ -395,7 +395,11 @@ def _run_status(run_dir: Path) -> str:
 
 
 def _copy_published(run_dir: Path, target: Path) -> None:
-    """``run_dir``'s identity, manifest, Parquet tables and report into a fresh ``target``."""
+    """``run_dir``'s identity, manifest and Parquet tables into a fresh ``target``, with a report
+    drawn from the run and written beside them (the run's own links its CSV tables, which are
+    not published; where it cannot be written, the run's is copied and a line says so)."""
+    from studies.reports import write_report
+
     staging = target.with_name(f".{target.name}.{os.getpid()}.tmp")
     shutil.rmtree(staging, ignore_errors=True)
     (staging / "tables").mkdir(parents=True)
@@ -403,9 +407,18 @@ def _copy_published(run_dir: Path, target: Path) -> None:
         shutil.copy2(run_dir / name, staging / name)
     for table in sorted((run_dir / "tables").glob("*.parquet")):
         shutil.copy2(table, staging / "tables" / table.name)
-    report = run_dir / "report"
-    if report.is_dir():
-        shutil.copytree(report, staging / "report")
+    try:
+        write_report(run_dir, report_dir=staging / "report")
+    except Exception as err:  # the tables are published either way: a report error loses none
+        reason = (str(err).splitlines() or [""])[0]
+        print(
+            f"report of {target} not written ({type(err).__name__}: {reason}); the run's own "
+            "report is copied instead (its CSV links do not resolve there)",
+            file=sys.stderr,
+        )
+        shutil.rmtree(staging / "report", ignore_errors=True)
+        if (run_dir / "report").is_dir():
+            shutil.copytree(run_dir / "report", staging / "report")
     # Swap in whole: a reader sees the old copy or the new one, never a mix.
     previous = target.with_name(f".{target.name}.{os.getpid()}.old")
     if target.exists():

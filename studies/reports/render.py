@@ -220,7 +220,9 @@ def _failures(run: RunResult) -> list[dict[str, Any]]:
     return failures
 
 
-def _run_tables(run: RunResult, study: Any) -> list[dict[str, Any]]:
+def _run_tables(run: RunResult, study: Any, tables_dir: Path) -> list[dict[str, Any]]:
+    """The tables' previews, each with links to its files in ``tables_dir`` (the page's
+    ``../tables``) that exist there."""
     views = []
     for name, frame in run.tables.items():
         schema = study.schema(name) if study is not None else None
@@ -229,20 +231,25 @@ def _run_tables(run: RunResult, study: Any) -> list[dict[str, Any]]:
             for column in schema.columns:
                 label = f"{column.name} ({column.unit})" if column.unit else column.name
                 headers[column.name] = (label, column.description)
-        csv = run.path / "tables" / f"{name}.csv"
+        csv = tables_dir / f"{name}.csv"
+        parquet = tables_dir / f"{name}.parquet"
         views.append(
             {
                 "name": name,
                 "description": schema.description if schema is not None else "",
                 "csv": f"../tables/{name}.csv" if csv.is_file() else None,
+                "parquet": f"../tables/{name}.parquet" if parquet.is_file() else None,
                 "view": _table_view(frame, TABLE_PREVIEW_ROWS, headers),
             }
         )
     return views
 
 
-def report_context(run: RunResult, sections: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Everything ``report.html`` shows, from the run and its rendered sections."""
+def report_context(
+    run: RunResult, sections: Sequence[dict[str, Any]], *, tables_dir: Path | None = None
+) -> dict[str, Any]:
+    """Everything ``report.html`` shows, from the run and its rendered sections; the table links
+    point at the files in ``tables_dir`` (default: the run's)."""
     from studies.registry import STUDIES, get_study
 
     manifest = run.manifest
@@ -274,29 +281,32 @@ def report_context(run: RunResult, sections: Sequence[dict[str, Any]]) -> dict[s
         "stage_times": _stage_times(manifest.get("trial_records", {})),
         "memory_note": manifest.get("memory_note", ""),
         "failures": _failures(run),
-        "tables": _run_tables(run, study),
+        "tables": _run_tables(run, study, tables_dir or run.path / "tables"),
         "sections": sections,
         "run_dir": run.path.name,
     }
 
 
-def write_report(run_dir: Path | str) -> Path:
+def write_report(run_dir: Path | str, *, report_dir: Path | str | None = None) -> Path:
     """Write ``RUN_DIR/report/index.html`` and its figures; returns the page's path.
 
-    Figures of an earlier report that this one no longer draws are removed, so the figures
-    directory always matches the page.
+    ``report_dir`` writes them elsewhere (a published copy's ``report/``, beside its own
+    ``tables/``, which the page's table links then point at), still drawn from ``run_dir``,
+    whose trials hold what some figures need. Figures of an earlier report that this one no
+    longer draws are removed, so the figures directory always matches the page.
 
     Raises:
         studies.store.RunError: ``run_dir`` is not a readable run.
     """
     run = load_run(run_dir)
-    report_dir = run.path / REPORT_DIR
+    report_dir = run.path / REPORT_DIR if report_dir is None else Path(report_dir)
     figures_dir = report_dir / FIGURES_DIR
     written: set[str] = set()
     with figure_style():
         sections = [_section_view(s, figures_dir, written) for s in study_sections(run)]
     page = report_dir / "index.html"
-    atomic_write_text(page, render_template("report.html", **report_context(run, sections)))
+    context = report_context(run, sections, tables_dir=report_dir.parent / "tables")
+    atomic_write_text(page, render_template("report.html", **context))
     if figures_dir.is_dir():
         for path in figures_dir.iterdir():
             if path.suffix in (".png", ".svg") and path.stem not in written:

@@ -7,6 +7,7 @@ of a real study are tested in ``test_report.py`` on its smoke run.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -50,7 +51,13 @@ def test_a_complete_reproduction_publishes_loadable_runs_an_index_and_a_readme(r
     assert run.complete and set(run.tables) == set(source.tables)
     for table in run.tables:
         assert run.tables[table].equals(source.tables[table])
-    assert (published / "report" / "index.html").is_file()
+    # The published report is drawn from the run and written beside the published tables:
+    # every table link resolves there (the run's own report links CSVs, not published).
+    page = (published / "report" / "index.html").read_text()
+    links = re.findall(r'href="(\.\./tables/[^"]+)"', page)
+    assert links and all(link.endswith(".parquet") for link in links)
+    assert all((published / "report" / link).is_file() for link in links)
+    assert "<code>toy</code>" in page
     index = (root / "paper" / "index.html").read_text()
     assert "toy/report/index.html" in index
     readme = (root / "paper" / "README.md").read_text()
@@ -330,3 +337,21 @@ def test_checkpoints_need_a_handover_directory(tmp_path):
     with pytest.raises(ValueError, match="needs a handover"):
         reproduce(studies=("toy",), profile="smoke", out=tmp_path / "o", checkpoint_minutes=1)
     assert not any(tmp_path.iterdir())
+
+
+def test_a_published_report_that_cannot_be_written_is_the_runs_own_and_a_line(
+    reproduced, tmp_path, monkeypatch, capsys
+):
+    root, _ = reproduced
+
+    def fail(*args, **kwargs):
+        raise ValueError("no figures today\nsecond line")
+
+    monkeypatch.setattr("studies.reports.write_report", fail)
+    out = tmp_path / "paper"
+    publish([root / "runs" / "toy"], out)
+    run_page = root / "runs" / "toy" / "report" / "index.html"
+    assert (out / "toy" / "report" / "index.html").read_bytes() == run_page.read_bytes()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not written (ValueError: no figures today)" in err[0]
+    assert load_run(out / "toy").complete
