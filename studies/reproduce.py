@@ -370,7 +370,12 @@ def _published_studies(out: Path | str) -> list[str]:
     out = Path(out)
     if not out.is_dir():
         return []
-    return sorted(p.name for p in out.iterdir() if p.is_dir() and (p / "run.json").is_file())
+    # A dot directory is a copy being staged (or left by a killed publish), never a study.
+    return sorted(
+        p.name
+        for p in out.iterdir()
+        if p.is_dir() and not p.name.startswith(".") and (p / "run.json").is_file()
+    )
 
 
 def _published_and_complete(name: str, out: Path | str, runs_dir: Path) -> bool:
@@ -394,14 +399,10 @@ def _run_status(run_dir: Path) -> str:
     )
 
 
-def _copy_published(run_dir: Path, target: Path) -> None:
-    """``run_dir``'s identity, manifest and Parquet tables into a fresh ``target``, with a report
-    drawn from the run and written beside them (the run's own links its CSV tables, which are
-    not published; where it cannot be written, the run's is copied and a line says so)."""
+def _stage_published(run_dir: Path, target: Path, staging: Path) -> None:
+    """What :func:`_copy_published` swaps in, written into ``staging``."""
     from studies.reports import write_report
 
-    staging = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    shutil.rmtree(staging, ignore_errors=True)
     (staging / "tables").mkdir(parents=True)
     for name in PUBLISHED_FILES:
         shutil.copy2(run_dir / name, staging / name)
@@ -419,6 +420,19 @@ def _copy_published(run_dir: Path, target: Path) -> None:
         shutil.rmtree(staging / "report", ignore_errors=True)
         if (run_dir / "report").is_dir():
             shutil.copytree(run_dir / "report", staging / "report")
+
+
+def _copy_published(run_dir: Path, target: Path) -> None:
+    """``run_dir``'s identity, manifest and Parquet tables into a fresh ``target``, with a report
+    drawn from the run and written beside them (the run's own links its CSV tables, which are
+    not published; where it cannot be written, the run's is copied and a line says so)."""
+    staging = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    shutil.rmtree(staging, ignore_errors=True)
+    try:
+        _stage_published(run_dir, target, staging)
+    except BaseException:  # interrupted while drawing the report: leave no half copy behind
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
     # Swap in whole: a reader sees the old copy or the new one, never a mix.
     previous = target.with_name(f".{target.name}.{os.getpid()}.old")
     if target.exists():
@@ -465,9 +479,9 @@ def publish(
         # A pending study's earlier copy is of a config or a run that is being redone.
         shutil.rmtree(out / name, ignore_errors=True)
     named = {run.manifest["study"] for run in runs}
-    for extra in sorted(p for p in out.iterdir() if p.is_dir() and (p / "run.json").is_file()):
-        if extra.name not in named and extra.name not in dict(pending):
-            runs.append(load_run(extra))
+    for name in _published_studies(out):
+        if name not in named and name not in dict(pending):
+            runs.append(load_run(out / name))
     write_index(out, out / "index.html")
     readme = out / "README.md"
     atomic_write_text(readme, claims_markdown(runs, base=out, pending=pending))

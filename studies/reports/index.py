@@ -75,7 +75,12 @@ def index_rows(runs_dir: Path | str, index_dir: Path | str) -> list[dict[str, An
     """A row per run directory under ``runs_dir``, newest first (unreadable ones last); report
     links are relative to ``index_dir``."""
     runs_dir, index_dir = Path(runs_dir), Path(index_dir)
-    paths = sorted(p for p in runs_dir.iterdir() if p.is_dir() and (p / "run.json").is_file())
+    # A dot directory is a copy being staged, or one a killed publish left: not a run.
+    paths = sorted(
+        p
+        for p in runs_dir.iterdir()
+        if p.is_dir() and not p.name.startswith(".") and (p / "run.json").is_file()
+    )
     rows = [_row(p, index_dir) for p in paths]
     rows.sort(key=lambda r: (r["finished"] is not None, r["finished"] or ""), reverse=True)
     return rows

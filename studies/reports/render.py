@@ -201,7 +201,9 @@ def _stage_times(records: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any
     return rows
 
 
-def _failures(run: RunResult) -> list[dict[str, Any]]:
+def _failures(run: RunResult, page_root: Path) -> list[dict[str, Any]]:
+    """The failed trials with their log's tail (read from the run) and a link to the log where
+    ``page_root`` (the directory above the page's ``report/``) holds it."""
     failures = []
     for tid, error in sorted(run.manifest.get("failed_trials", {}).items()):
         log = run.path / "logs" / f"{tid}.log"
@@ -213,7 +215,7 @@ def _failures(run: RunResult) -> list[dict[str, Any]]:
             {
                 "tid": tid,
                 "error": error or "unknown error",
-                "log": f"../logs/{tid}.log" if log.is_file() else None,
+                "log": f"../logs/{tid}.log" if (page_root / "logs" / f"{tid}.log").is_file() else None,
                 "tail": "\n".join(lines[-LOG_TAIL_LINES:]),
             }
         )
@@ -280,7 +282,7 @@ def report_context(
         "sittings": manifest.get("sittings", []),
         "stage_times": _stage_times(manifest.get("trial_records", {})),
         "memory_note": manifest.get("memory_note", ""),
-        "failures": _failures(run),
+        "failures": _failures(run, (tables_dir or run.path / "tables").parent),
         "tables": _run_tables(run, study, tables_dir or run.path / "tables"),
         "sections": sections,
         "run_dir": run.path.name,

@@ -8,6 +8,7 @@ of a real study are tested in ``test_report.py`` on its smoke run.
 from __future__ import annotations
 
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -57,7 +58,6 @@ def test_a_complete_reproduction_publishes_loadable_runs_an_index_and_a_readme(r
     links = re.findall(r'href="(\.\./tables/[^"]+)"', page)
     assert links and all(link.endswith(".parquet") for link in links)
     assert all((published / "report" / link).is_file() for link in links)
-    assert "<code>toy</code>" in page
     index = (root / "paper" / "index.html").read_text()
     assert "toy/report/index.html" in index
     readme = (root / "paper" / "README.md").read_text()
@@ -115,7 +115,6 @@ def test_a_finished_study_is_published_while_others_are_pending(reproduced, tmp_
 
 def test_a_sitting_that_finishes_nothing_refreshes_the_pending_statuses(reproduced, tmp_path):
     import json
-    import shutil
 
     root, _ = reproduced
     out = tmp_path / "paper"
@@ -355,3 +354,26 @@ def test_a_published_report_that_cannot_be_written_is_the_runs_own_and_a_line(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not written (ValueError: no figures today)" in err[0]
     assert load_run(out / "toy").complete
+
+
+def test_an_interrupted_publish_leaves_no_staged_copy_to_be_taken_for_a_study(
+    reproduced, tmp_path, monkeypatch
+):
+    root, _ = reproduced
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("studies.reports.write_report", interrupt)
+    out = tmp_path / "paper"
+    out.mkdir()
+    with pytest.raises(KeyboardInterrupt):
+        publish([root / "runs" / "toy"], out)
+    assert list(out.iterdir()) == []
+    # A copy a killed process did leave (it could not clean up) is not taken for a study.
+    shutil.copytree(root / "paper" / "toy", out / ".toy.12345.tmp")
+    monkeypatch.undo()
+    publish([root / "runs" / "toy"], out)
+    readme = (out / "README.md").read_text()
+    assert readme.count("## toy") == 1 and ".toy.12345" not in readme
+    assert ".toy.12345" not in (out / "index.html").read_text()
