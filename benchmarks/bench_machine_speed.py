@@ -48,13 +48,26 @@ PROG = "python -m benchmarks.bench_machine_speed"
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
+class NotPublished(ValueError):
+    """A directory under ``--published-dir`` is not a published study (one line)."""
+
+
 def _published(published_dir: Path) -> dict[str, Path]:
     """The published studies under ``published_dir`` (``<study>/manifest.json``), by name."""
-    return {
-        json.loads((d / "manifest.json").read_text())["study"]: d
-        for d in sorted(published_dir.iterdir())
-        if (d / "manifest.json").is_file()
-    }
+    found = {}
+    for d in sorted(published_dir.iterdir()):
+        if d.name.startswith(".") or not (d / "manifest.json").is_file():
+            continue
+        try:
+            manifest = json.loads((d / "manifest.json").read_text())
+            name, records = manifest["study"], manifest["trial_records"]
+            if not isinstance(name, str) or not isinstance(records, dict):
+                raise TypeError("study or trial_records of the wrong type")
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            reason = f"{type(err).__name__}: {err}"
+            raise NotPublished(f"{d} is not a published study: {reason}") from None
+        found[name] = d
+    return found
 
 
 def first_stage_tasks(study_dir: Path) -> dict[str, Any]:
@@ -130,9 +143,9 @@ def rerun(tasks: list[Any], workers: int, warm_up: list[Any] = ()) -> dict[str, 
     """Run ``tasks`` on the runner's engine, ``workers`` at once; payloads by trial id.
 
     A worker's first trial runs slower than the same trial later in its life (imports, first
-    allocations, MuJoCo models compiled per process): a Swimmer BBB trial took 36 and 39 CPU s
-    as the first of its worker and 23 to 24 after it. So each worker first runs one
-    ``warm_up`` task unmeasured (pass ``workers`` of them, the cheapest)."""
+    allocations, MuJoCo models compiled per process; measured in benchmarks/README.md, "The
+    machines"), so each worker first runs one ``warm_up`` task unmeasured (pass ``workers`` of
+    them, the cheapest)."""
     from studies.engines import make_engine
 
     engine = make_engine(workers=workers)
@@ -267,11 +280,18 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         return _fail("--min-trial-s is above --max-trial-s")
     if not args.published_dir.is_dir():
         return _fail(f"--published-dir {args.published_dir} is not a directory")
-    studies = list(_published(args.published_dir))
+    try:
+        studies = list(_published(args.published_dir))
+        if studies:
+            rows = trial_rows(args.published_dir)
+    except NotPublished as err:
+        return _fail(str(err).splitlines()[0])
+    except (KeyError, ValueError, TypeError) as err:  # a config or key the studies cannot take
+        reason = (str(err).splitlines() or [""])[0]
+        return _fail(f"cannot read the published studies: {type(err).__name__}: {reason}")
     if not studies:
         return _fail(f"no published study under {args.published_dir}")
     machine = describe_machine()
-    rows = trial_rows(args.published_dir)
     draws = draw(rows, per_sitting=args.per_sitting, min_s=args.min_trial_s, max_s=args.max_trial_s)
     if not draws:
         return _fail("no trial can be rerun (see --min-trial-s, --max-trial-s)")
@@ -296,13 +316,14 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         }
         if not ok:
             failed.append(reruns[tid])
+            print(f"rerun of {tid} failed: {reruns[tid]['error']}", file=sys.stderr)
     inverse = {
         commit: [1.0 / reruns[r["tid"]]["speed"] for r in drawn if reruns[r["tid"]]["speed"]]
         for commit, drawn in draws.items()
     }
     inverse = {c: v for c, v in inverse.items() if v}
     if not inverse:
-        return _fail("no rerun measured a CPU time")
+        return _fail("no rerun measured a CPU time (each failure is on a line above)")
     point = here_totals(rows, inverse, studies)
     low, high = interval(rows, inverse, studies, confidence_level=0.95, resamples=args.resamples)
     recorded = defaultdict(float)
@@ -382,8 +403,6 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
             f"{s['drawable_share']:.2f} | {s['cpu_h_here']:.2f} "
             f"[{s['cpu_h_here_low']:.2f}, {s['cpu_h_here_high']:.2f}] |"
         )
-    for row in failed:
-        print(f"rerun of {row['tid']} failed: {row['error']}", file=sys.stderr)
     print(f"\nwrote {args.out}")
     return 1 if failed else 0
 

@@ -167,3 +167,54 @@ def test_bad_input_is_one_line(extra, message, tmp_path, capsys):
 def test_a_directory_without_published_studies_is_one_line(tmp_path, capsys):
     assert main(["--published-dir", str(tmp_path), "--out", str(tmp_path / "s.json")]) == 2
     assert "no published study" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("manifest", [{}, {"study": "toy"}, "not json"])
+def test_a_malformed_manifest_is_one_line(manifest, tmp_path, capsys):
+    study = tmp_path / "paper" / "broken"
+    study.mkdir(parents=True)
+    text = manifest if isinstance(manifest, str) else json.dumps(manifest)
+    (study / "manifest.json").write_text(text)
+    argv = ["--published-dir", str(tmp_path / "paper"), "--out", str(tmp_path / "s.json")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "is not a published study" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "s.json").exists()
+
+
+def test_a_failed_rerun_is_named_left_out_of_its_sittings_draws_and_exits_1(
+    published, tmp_path, monkeypatch, capsys
+):
+    import benchmarks.bench_machine_speed as bench
+
+    real = bench.rerun
+    failed = {}
+
+    def rerun_one_failing(tasks, workers, warm_up=()):
+        payloads = real(tasks, workers, warm_up)
+        assert len(payloads) >= 2, "the draws hold more than one trial"
+        tid = sorted(payloads)[0]
+        failed["tid"] = tid
+        payloads[tid] = SimpleNamespace(ok=False, cpu_time_s=0.0, error="ValueError: boom")
+        return payloads
+
+    monkeypatch.setattr(bench, "rerun", rerun_one_failing)
+    out = tmp_path / "speed.json"
+    argv = [
+        "--published-dir",
+        str(published),
+        "--min-trial-s",
+        "1e-9",
+        "--workers",
+        "1",
+        "--per-sitting",
+        "20",
+        "--out",
+        str(out),
+    ]
+    assert main(argv) == 1
+    assert f"rerun of {failed['tid']} failed: ValueError: boom" in capsys.readouterr().err
+    result = json.loads(out.read_text())
+    (row,) = [r for r in result["reruns"] if r["tid"] == failed["tid"]]
+    assert row["speed"] is None and row["error"] == "ValueError: boom"
+    assert all(failed["tid"] not in s["drawn"] for s in result["sittings"])
