@@ -301,7 +301,7 @@ def test_the_cost_prose_says_whose_machines_timed_a_run_of_several_sittings():
     one = _timing_provenance(SimpleNamespace(manifest={"sittings": [{}]}))
     assert one == "Timings are of the machine in the manifest, under whatever else it ran."
     several = _timing_provenance(SimpleNamespace(manifest={"sittings": [{}, {}, {}]}))
-    assert "this run's 3 sittings" in several and "compare the machines as well" in several
+    assert "this run's 3 sittings" in several and "may compare the machines as well" in several
 
 
 # -- the config ---------------------------------------------------------------------------------

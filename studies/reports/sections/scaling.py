@@ -264,11 +264,12 @@ def _timing_provenance(run: RunResult) -> str:
     # The published reproduction's sittings ran on machines of one description and unequal
     # speed: python -m benchmarks.bench_machine_speed (benchmarks/README.md, "The machines").
     return (
-        f"Timings are of the machines of this run's {sittings} sittings, under whatever else "
-        "they ran (the manifest names the last machine; each trial record names its sitting's "
-        "commit). Machines of one description can differ several-fold in speed, so costs of "
-        "cells run in different sittings compare the machines as well "
-        "(python -m benchmarks.bench_machine_speed measures it for a published run)."
+        f"Timings come from this run's {sittings} sittings, which may have run on different "
+        "machines, under whatever else they ran (the manifest names the last machine; each "
+        "trial record names its sitting's commit). Machines of one description can differ "
+        "several-fold in speed, so costs of cells run in different sittings may compare the "
+        "machines as well (python -m benchmarks.bench_machine_speed measures it for a "
+        "published run)."
     )
 
 
