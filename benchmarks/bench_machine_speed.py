@@ -121,6 +121,11 @@ def trial_rows(published_dir: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def drawable(row: dict[str, Any], min_s: float, max_s: float) -> bool:
+    """Whether :func:`draw` may draw ``row``: it can be rerun, within the recorded CPU bounds."""
+    return row["task"] is not None and min_s <= row["cpu_s"] <= max_s
+
+
 def draw(
     rows: list[dict[str, Any]], *, per_sitting: int, min_s: float, max_s: float
 ) -> dict[str, list[dict[str, Any]]]:
@@ -129,7 +134,7 @@ def draw(
     generator is seeded by the commit, so the same published runs give the same draws."""
     eligible: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for row in rows:
-        if row["task"] is not None and min_s <= row["cpu_s"] <= max_s:
+        if drawable(row, min_s, max_s):
             eligible[row["commit"]].append(row)
     return {
         commit: random.Random(commit).choices(
@@ -168,20 +173,29 @@ def rerun(tasks: list[Any], workers: int, warm_up: list[Any] = ()) -> dict[str, 
     return payloads
 
 
+def recorded_cpu(rows: list[dict[str, Any]]) -> dict[tuple[str, str], float]:
+    """The rows' recorded CPU seconds summed per (study, commit): what :func:`here_totals`
+    scales, gathered once rather than once per bootstrap resample."""
+    totals: dict[tuple[str, str], float] = defaultdict(float)
+    for row in rows:
+        totals[(row["study"], row["commit"])] += row["cpu_s"]
+    return dict(totals)
+
+
 def here_totals(
-    rows: list[dict[str, Any]],
+    recorded: dict[tuple[str, str], float],
     inverse_speeds: dict[str, list[float]],
     studies: list[str],
 ) -> list[float]:
     """CPU seconds here per study (in ``studies``' order), then their sum: each commit's
-    recorded CPU seconds times the mean of its draws' ``1 / speed`` (the mean over every draw
-    where a commit has none)."""
+    recorded CPU seconds (:func:`recorded_cpu`) times the mean of its draws' ``1 / speed`` (the
+    mean over every draw where a commit has none)."""
     pooled = [v for values in inverse_speeds.values() for v in values]
     fallback = sum(pooled) / len(pooled)
     factor = {c: sum(v) / len(v) for c, v in inverse_speeds.items() if v}
     totals = dict.fromkeys(studies, 0.0)
-    for row in rows:
-        totals[row["study"]] += row["cpu_s"] * factor.get(row["commit"], fallback)
+    for (study, commit), cpu in recorded.items():
+        totals[study] += cpu * factor.get(commit, fallback)
     out = [totals[name] for name in studies]
     return [*out, sum(out)]
 
@@ -199,10 +213,11 @@ def interval(
     import numpy as np
     from scipy.stats import bootstrap
 
+    recorded = recorded_cpu(rows)
     varied = sorted(c for c, v in inverse_speeds.items() if len(v) >= 2)
     fixed = {c: v for c, v in inverse_speeds.items() if c not in varied}
     if not varied:
-        point = here_totals(rows, inverse_speeds, studies)
+        point = here_totals(recorded, inverse_speeds, studies)
         return point, point
 
     def statistic(*samples: Any, axis: int = -1) -> Any:
@@ -211,7 +226,7 @@ def interval(
         out = np.empty((len(studies) + 1, *batch))
         for index in np.ndindex(*batch):
             speeds = {c: list(s[index]) for c, s in zip(varied, samples, strict=True)}
-            out[(slice(None), *index)] = here_totals(rows, {**fixed, **speeds}, studies)
+            out[(slice(None), *index)] = here_totals(recorded, {**fixed, **speeds}, studies)
         return out
 
     result = bootstrap(
@@ -324,14 +339,14 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     inverse = {c: v for c, v in inverse.items() if v}
     if not inverse:
         return _fail("no rerun measured a CPU time (each failure is on a line above)")
-    point = here_totals(rows, inverse, studies)
+    point = here_totals(recorded_cpu(rows), inverse, studies)
     low, high = interval(rows, inverse, studies, confidence_level=0.95, resamples=args.resamples)
     recorded = defaultdict(float)
-    drawable = defaultdict(float)
+    in_reach = defaultdict(float)
     for row in rows:
         recorded[row["study"]] += row["cpu_s"]
-        if row["task"] is not None and args.min_trial_s <= row["cpu_s"] <= args.max_trial_s:
-            drawable[row["study"]] += row["cpu_s"]
+        if drawable(row, args.min_trial_s, args.max_trial_s):
+            in_reach[row["study"]] += row["cpu_s"]
     commits = sorted({r["commit"] for r in rows})
     sittings = []
     for commit in commits:
@@ -352,7 +367,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
             "study": name,
             "trials": sum(r["study"] == name for r in rows),
             "cpu_h_recorded": recorded[name] / 3600,
-            "drawable_share": drawable[name] / recorded[name] if recorded[name] else None,
+            "drawable_share": in_reach[name] / recorded[name] if recorded[name] else None,
             "cpu_h_here": point[i] / 3600,
             "cpu_h_here_low": low[i] / 3600,
             "cpu_h_here_high": high[i] / 3600,
@@ -395,7 +410,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
                 k: result[k]
                 for k in ("cpu_h_recorded", "cpu_h_here", "cpu_h_here_low", "cpu_h_here_high")
             },
-            "drawable_share": sum(drawable.values()) / sum(recorded.values()),
+            "drawable_share": sum(in_reach.values()) / sum(recorded.values()),
         },
     ]:
         print(

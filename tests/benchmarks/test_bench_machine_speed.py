@@ -9,22 +9,21 @@ from types import SimpleNamespace
 
 import pytest
 
-from benchmarks.bench_machine_speed import draw, first_stage_tasks, here_totals, interval, main
-from studies.reproduce import reproduce
+from benchmarks.bench_machine_speed import (
+    draw,
+    first_stage_tasks,
+    here_totals,
+    interval,
+    main,
+    recorded_cpu,
+)
+from tests.toy_reproduction import reproduce_toy
 
 
 @pytest.fixture(scope="module")
 def published(tmp_path_factory):
     root = tmp_path_factory.mktemp("bench_machine_speed")
-    summary = reproduce(
-        studies=("toy",),
-        profile="smoke",
-        out=root / "paper",
-        runs_dir=root / "runs",
-        workers=1,
-        cache_dir=root / "cache",
-        progress=False,
-    )
+    summary = reproduce_toy(root)
     assert summary.complete
     return root / "paper"
 
@@ -61,7 +60,7 @@ def test_a_commits_recorded_cpu_is_scaled_by_the_mean_inverse_speed_of_its_draws
         _row("b", "4", "unknown", 40.0),
     ]
     inverse = {"fast": [1.0, 1.0], "slow": [0.25, 0.5]}
-    totals = here_totals(rows, inverse, ["a", "b"])
+    totals = here_totals(recorded_cpu(rows), inverse, ["a", "b"])
     # unknown takes the mean over every draw: (1 + 1 + 0.25 + 0.5) / 4.
     expected_a = 100.0 + 300.0 * 0.375
     expected_b = 60.0 * 0.375 + 40.0 * 0.6875
