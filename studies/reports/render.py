@@ -248,10 +248,11 @@ def _run_tables(run: RunResult, study: Any, tables_dir: Path) -> list[dict[str, 
 
 
 def report_context(
-    run: RunResult, sections: Sequence[dict[str, Any]], *, tables_dir: Path | None = None
+    run: RunResult, sections: Sequence[dict[str, Any]], *, page_root: Path | None = None
 ) -> dict[str, Any]:
-    """Everything ``report.html`` shows, from the run and its rendered sections; the table links
-    point at the files in ``tables_dir`` (default: the run's)."""
+    """Everything ``report.html`` shows, from the run and its rendered sections; the links to
+    tables and logs point at the files under ``page_root`` (the directory that holds the page's
+    ``report/``; default: the run's)."""
     from studies.registry import STUDIES, get_study
 
     manifest = run.manifest
@@ -282,8 +283,8 @@ def report_context(
         "sittings": manifest.get("sittings", []),
         "stage_times": _stage_times(manifest.get("trial_records", {})),
         "memory_note": manifest.get("memory_note", ""),
-        "failures": _failures(run, (tables_dir or run.path / "tables").parent),
-        "tables": _run_tables(run, study, tables_dir or run.path / "tables"),
+        "failures": _failures(run, page_root or run.path),
+        "tables": _run_tables(run, study, (page_root or run.path) / "tables"),
         "sections": sections,
         "run_dir": run.path.name,
     }
@@ -307,7 +308,7 @@ def write_report(run_dir: Path | str, *, report_dir: Path | str | None = None) -
     with figure_style():
         sections = [_section_view(s, figures_dir, written) for s in study_sections(run)]
     page = report_dir / "index.html"
-    context = report_context(run, sections, tables_dir=report_dir.parent / "tables")
+    context = report_context(run, sections, page_root=report_dir.parent)
     atomic_write_text(page, render_template("report.html", **context))
     if figures_dir.is_dir():
         for path in figures_dir.iterdir():
