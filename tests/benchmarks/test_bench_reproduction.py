@@ -10,21 +10,13 @@ import pytest
 
 from benchmarks.bench_reproduction import _worker_seconds, main, profile_study
 from studies.reproduce import reproduce
+from tests.toy_reproduction import reproduce_toy
 
 
 @pytest.fixture(scope="module")
 def first_pass(tmp_path_factory):
     root = tmp_path_factory.mktemp("bench_reproduction")
-    summary = reproduce(
-        studies=("toy",),
-        profile="smoke",
-        out=root / "paper",
-        runs_dir=root / "runs",
-        workers=1,
-        cache_dir=root / "cache",
-        progress=False,
-        num_seeds=1,
-    )
+    summary = reproduce_toy(root, num_seeds=1)
     assert summary.complete and summary.first_pass
     return root
 

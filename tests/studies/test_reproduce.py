@@ -17,20 +17,13 @@ from studies.cli import main
 from studies.reproduce import publish, reproduce
 from studies.runner import EXIT_INCOMPLETE, EXIT_OK
 from studies.store import RunError, load_run
+from tests.toy_reproduction import reproduce_toy
 
 
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory):
     root = tmp_path_factory.mktemp("reproduce")
-    summary = reproduce(
-        studies=("toy",),
-        profile="smoke",
-        out=root / "paper",
-        runs_dir=root / "runs",
-        workers=1,
-        cache_dir=root / "cache",
-        progress=False,
-    )
+    summary = reproduce_toy(root)
     return root, summary
 
 
